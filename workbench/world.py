@@ -1,0 +1,279 @@
+"""The simulated cell: PyBullet world, robot, scene, cameras and fingertip sensors.
+
+One `World.step(command)` advances one 30 Hz control step, for every device alike (keyboard,
+3D mouse, scripted expert, trained policy), so recording and evaluating run the same loop:
+
+    physics 300 Hz  | | | | | | | | | | | | | | | | | | | | | | | | | | | | | |
+    sensors 100 Hz  x     x     x     x     x     x     x     x     x     x     x
+    control  30 Hz  S                   S                   S                   S
+                    t=0                 t=1                 t=2                 t=3
+
+Each control step runs 10 physics steps; a sensor sample is taken after every 3rd, so three
+control steps hold exactly ten samples. The observation returned by `step` carries the samples
+taken since the previous observation; `sensor_history(name, L)` gives the latest L.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Sequence, Union
+
+import numpy as np
+from .bullet import pb
+
+from .cameras import Camera, CameraConfig, default_cameras
+from .errors import WorkbenchError
+from .kinematics import rotvec_to_matrix, solve_ik, tool_pose
+from .paths import DEFAULT_URDF
+from .robot import Robot
+from .sensors import SampleBuffer, SensorModality, default_sensors
+
+# Home: TCP 0.5 m in front of the base, 0.3 m above the table, pointing down, fingers along y.
+HOME_JOINTS = (2.87172, -1.59276, 1.65092, -1.62896, -1.57079, 1.30093)
+GRIPPER_MAX = 0.14   # m, fully open (2F-140 stroke)
+
+
+@dataclass
+class WorldConfig:
+    physics_hz: int = 300
+    control_hz: int = 30
+    sensor_hz: int = 100
+    cameras: dict[str, CameraConfig] = field(default_factory=default_cameras)
+    gui: bool = False
+    urdf: Path = DEFAULT_URDF
+    home: tuple[float, ...] = HOME_JOINTS
+    history: int = 50                       # L: sensor samples per history
+    max_linear_speed: float = 0.25          # m/s, twist commands are clipped to this
+    max_angular_speed: float = 1.5          # rad/s
+    finger_force: float = 40.0              # N, grasp force limit of the gripper drive
+    settle_s: float = 0.3                   # physics time to let the scene come to rest at reset
+    workspace_low: tuple[float, float, float] = (0.20, -0.45, 0.035)   # TCP bounds (m)
+    workspace_high: tuple[float, float, float] = (0.85, 0.45, 0.60)
+    table_reflectivity: float = 0.35
+    robot_reflectivity: float = 0.5
+
+    def __post_init__(self):
+        for rate in (self.control_hz, self.sensor_hz):
+            if rate <= 0 or self.physics_hz % rate:
+                raise WorkbenchError(f"physics_hz {self.physics_hz} must be a multiple of {rate} Hz")
+        if len(self.home) != 6:
+            raise WorkbenchError(f"home needs 6 arm joint positions, got {len(self.home)}")
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.control_hz
+
+
+@dataclass(frozen=True)
+class TwistCommand:
+    """End-effector twist (vx, vy, vz, wx, wy, wz) in the world frame about the TCP [m/s, rad/s],
+    and the commanded gripper opening [m, 0 = closed .. 0.14 = open]."""
+    twist: np.ndarray
+    gripper: float
+
+
+@dataclass(frozen=True)
+class JointCommand:
+    """Commanded arm joint positions [rad] and gripper opening [m], as a policy outputs them."""
+    joints: np.ndarray
+    gripper: float
+
+
+Command = Union[TwistCommand, JointCommand]
+SceneBuilder = Callable[["World", np.random.Generator], None]
+
+
+@dataclass
+class Observation:
+    step: int                                   # control step index t
+    time: float                                 # simulation time [s] since the episode start
+    state: np.ndarray                           # q_t (8): TCP position, rotation vector, 2 finger openings
+    joints: np.ndarray                          # measured positions: 6 arm joints, 2 finger joints
+    joint_velocities: np.ndarray
+    images: dict[str, np.ndarray]               # camera name -> HxWx3 uint8
+    samples: dict[str, tuple[np.ndarray, np.ndarray]]   # modality -> (times [n], counts [n, C]) since last obs
+
+
+class World:
+    def __init__(self, config: WorldConfig | None = None, sensors: Sequence[SensorModality] | None = None):
+        self.config = config or WorldConfig()
+        c = self.config
+        self.client = pb.connect(pb.GUI if c.gui else pb.DIRECT)
+        self.sensors = list(default_sensors() if sensors is None else sensors)
+        self.cameras = {name: Camera(name, cc) for name, cc in c.cameras.items()}
+        self.substeps_per_control = c.physics_hz // c.control_hz
+        self.substeps_per_sample = c.physics_hz // c.sensor_hz
+        capacity = max(c.history, 2 * c.sensor_hz)
+        self.buffers = {s.name: SampleBuffer(s.channels, capacity) for s in self.sensors}
+        self.robot: Robot | None = None
+        self._reflectivity: dict[int, float] = {}
+
+    # --- episode --------------------------------------------------------------------------
+    def reset(self, seed: int, scene: SceneBuilder | None = None) -> Observation:
+        """Rebuild the world from scratch so that the same seed gives a bit-identical episode."""
+        c = self.config
+        scene_rng, sensor_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
+        cl = self.client
+        pb.resetSimulation(physicsClientId=cl)
+        pb.setPhysicsEngineParameter(fixedTimeStep=1.0 / c.physics_hz, numSolverIterations=50,
+                                     deterministicOverlappingPairs=1, physicsClientId=cl)
+        pb.setGravity(0, 0, -9.81, physicsClientId=cl)
+        self._reflectivity = {}
+        self.table = self.add_box((0.8, 0.8, 0.025), (0.3, 0.0, -0.025), mass=0.0, color=(0.55, 0.45, 0.35, 1),
+                                  reflectivity=c.table_reflectivity, friction=0.6)
+        self.robot = Robot(cl, c.urdf)
+        self._reflectivity[self.robot.id] = c.robot_reflectivity
+        self.home = np.array(c.home, dtype=float)
+        self.robot.reset_joints(self.home, np.full(2, GRIPPER_MAX / 2))
+        self.q_cmd = self.home.copy()
+        self.gripper_cmd = GRIPPER_MAX
+        self.target = tool_pose(self.q_cmd, self.robot.tool_from_flange)
+        if scene is not None:
+            scene(self, scene_rng)
+        self._apply_targets()
+        for _ in range(int(round(c.settle_s * c.physics_hz))):
+            pb.stepSimulation(physicsClientId=cl)
+        self.step_index = 0
+        self.substep = 0
+        for s in self.sensors:
+            s.attach(self, sensor_rng)
+        for b in self.buffers.values():
+            b.clear()
+        self._pending = {s.name: 0 for s in self.sensors}
+        self._sample()
+        return self.observe()
+
+    def step(self, command: Command) -> Observation:
+        """Apply a_t, advance one control step, return the observation at t+1."""
+        if self.robot is None:
+            raise WorkbenchError("World.step called before World.reset")
+        self._set_command(command)
+        self._apply_targets()
+        for _ in range(self.substeps_per_control):
+            pb.stepSimulation(physicsClientId=self.client)
+            self.substep += 1
+            for s in self.sensors:
+                s.on_substep(self)
+            if self.substep % self.substeps_per_sample == 0:
+                self._sample()
+        self.step_index += 1
+        return self.observe()
+
+    @property
+    def action(self) -> np.ndarray:
+        """a_t: commanded arm joint positions (6) + commanded gripper opening (1), float32."""
+        return np.concatenate([self.q_cmd, [self.gripper_cmd]]).astype(np.float32)
+
+    @property
+    def time(self) -> float:
+        return self.substep / self.config.physics_hz
+
+    # --- observation ----------------------------------------------------------------------
+    def observe(self, render: bool = True) -> Observation:
+        samples = {}
+        for name, buf in self.buffers.items():
+            n = self._pending[name]
+            samples[name] = buf.latest(n) if n else (np.zeros(0), np.zeros((0, buf.values.shape[1]), np.uint16))
+            self._pending[name] = 0
+        return Observation(
+            step=self.step_index, time=self.time, state=self.robot.state_vector(),
+            joints=self.robot.joint_positions(), joint_velocities=self.robot.joint_velocities(),
+            images={name: cam.render(self) for name, cam in self.cameras.items()} if render else {},
+            samples=samples)
+
+    def render(self, camera: str) -> np.ndarray:
+        if camera not in self.cameras:
+            raise WorkbenchError(f"unknown camera {camera!r}; expected one of: {', '.join(self.cameras) or '(none)'}")
+        return self.cameras[camera].render(self)
+
+    def sensor_history(self, modality: str, length: int | None = None) -> np.ndarray:
+        """The latest L samples of a modality ending at the current step, [L, C] uint16."""
+        if modality not in self.buffers:
+            raise WorkbenchError(f"unknown sensor {modality!r}; expected one of: {', '.join(self.buffers)}")
+        return self.buffers[modality].history(length or self.config.history)
+
+    def _sample(self) -> None:
+        for s in self.sensors:
+            self.buffers[s.name].push(self.time, s.read(self))
+            self._pending[s.name] += 1
+
+    # --- scene helpers --------------------------------------------------------------------
+    def add_box(self, half_extents, position, orientation=(0, 0, 0, 1), mass: float = 0.1,
+                color=(0.8, 0.8, 0.8, 1), reflectivity: float = 0.5, friction: float = 0.8) -> int:
+        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half_extents, physicsClientId=self.client)
+        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half_extents, rgbaColor=color, physicsClientId=self.client)
+        body = pb.createMultiBody(mass, col, vis, position, orientation, physicsClientId=self.client)
+        pb.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=self.client)
+        self._reflectivity[body] = reflectivity
+        return body
+
+    def set_reflectivity(self, body: int, value: float) -> None:
+        """Optical reflectivity in [0, 1] seen by the proximity sensors (dark sponge ~0.1, white cup ~0.9)."""
+        if not 0.0 <= value <= 1.0:
+            raise WorkbenchError(f"reflectivity {value} outside [0, 1]")
+        self._reflectivity[body] = value
+
+    def reflectivity(self, body: int, link: int = -1) -> float:
+        return self._reflectivity.get(body, 0.5)
+
+    # --- control --------------------------------------------------------------------------
+    def _set_command(self, command: Command) -> None:
+        lim = self.robot.arm_limits
+        gripper = float(command.gripper)
+        if not (np.isfinite(gripper) and 0.0 <= gripper <= GRIPPER_MAX):
+            raise WorkbenchError(f"gripper command {gripper!r} m outside [0, {GRIPPER_MAX}]")
+        if isinstance(command, JointCommand):
+            q = np.asarray(command.joints, dtype=float)
+            if q.shape != (6,) or not np.all(np.isfinite(q)):
+                raise WorkbenchError(f"joint command must be 6 finite arm joint positions, got {q.tolist()}")
+            bad = np.flatnonzero((q < lim.lower) | (q > lim.upper))
+            if bad.size:
+                from .robot import ARM_JOINTS
+                j = int(bad[0])
+                raise WorkbenchError(f"joint command {ARM_JOINTS[j]} = {q[j]:.4f} rad outside "
+                                     f"[{lim.lower[j]:.4f}, {lim.upper[j]:.4f}]")
+            self.q_cmd = q
+            self.target = tool_pose(q, self.robot.tool_from_flange)
+        elif isinstance(command, TwistCommand):
+            tw = np.asarray(command.twist, dtype=float)
+            if tw.shape != (6,) or not np.all(np.isfinite(tw)):
+                raise WorkbenchError(f"twist command must be 6 finite numbers, got {tw.tolist()}")
+            self._integrate_twist(tw)
+        else:
+            raise WorkbenchError(f"unknown command type {type(command).__name__}; expected TwistCommand or JointCommand")
+        self.gripper_cmd = gripper
+
+    def _integrate_twist(self, twist: np.ndarray) -> None:
+        c, dt = self.config, self.config.dt
+        v, w = twist[:3], twist[3:]
+        v = v * min(1.0, c.max_linear_speed / max(np.linalg.norm(v), 1e-12))
+        w = w * min(1.0, c.max_angular_speed / max(np.linalg.norm(w), 1e-12))
+        target = self.target.copy()
+        target[:3, 3] = np.clip(target[:3, 3] + v * dt, c.workspace_low, c.workspace_high)
+        target[:3, :3] = rotvec_to_matrix(w * dt) @ target[:3, :3]
+        lim = self.robot.arm_limits
+        q, err = solve_ik(target, self.q_cmd, self.robot.tool_from_flange, lim.lower, lim.upper, iterations=8)
+        # Joint speed limit: never command more than one control step's worth of motion.
+        self.q_cmd = self.q_cmd + np.clip(q - self.q_cmd, -lim.velocity * dt, lim.velocity * dt)
+        # Where the target cannot be reached (singularity, limits, speed), hold what was achieved
+        # so that an operator's unreachable request does not wind up.
+        reached = err < 1e-4 and np.array_equal(self.q_cmd, q)
+        self.target = target if reached else tool_pose(self.q_cmd, self.robot.tool_from_flange)
+
+    def _apply_targets(self) -> None:
+        self.robot.command(self.q_cmd, self.gripper_cmd / 2.0, self.config.finger_force)
+
+    def tcp_pose(self) -> np.ndarray:
+        return self.robot.tcp_pose()
+
+    def close(self) -> None:
+        if pb.isConnected(self.client):
+            pb.disconnect(self.client)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
