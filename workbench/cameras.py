@@ -20,8 +20,8 @@ class CameraConfig:
     near: float = 0.01
     far: float = 3.0
     mount: str | None = None            # robot link carrying the camera (optical axis = link +z)
-    eye: tuple[float, float, float] = (1.25, 0.0, 0.55)      # fixed cameras only
-    target: tuple[float, float, float] = (0.45, 0.0, 0.05)
+    eye: tuple[float, float, float] = (1.05, -0.45, 0.50)    # fixed cameras only
+    target: tuple[float, float, float] = (0.48, 0.0, 0.06)
 
     def __post_init__(self):
         if not (8 <= self.width <= 2048 and 8 <= self.height <= 2048):

@@ -9,23 +9,51 @@ import sys
 from .errors import WorkbenchError
 
 NOT_BUILT = {
-    "tasks": 3, "collect": 4, "replay": 4, "pretrain": 5, "analyze": 5,
+    "collect": 4, "replay": 4, "pretrain": 5, "analyze": 5,
     "train": 6, "eval": 6, "run": 7,
 }
 
 
+def _print_table(rows: list[dict]) -> None:
+    keys = list(rows[0])
+    widths = [max(len(k), *(len(str(r[k])) for r in rows)) for k in keys]
+    print("  ".join(k.rjust(w) for k, w in zip(keys, widths)))
+    for r in rows:
+        print("  ".join(str(r[k]).rjust(w) for k, w in zip(keys, widths)))
+
+
+def _cmd_tasks(args) -> int:
+    from .tasks import load_task, task_names
+
+    if args.name:
+        task = load_task(args.name)
+        print(f"{task.name} ({task.title}): {task.summary}; time limit {task.time_limit_s:g} s; defined in {task.path}")
+        print(task.path.read_text())
+        return 0
+    for name in task_names():
+        task = load_task(name)
+        print(f"{name:12s} {task.title:11s} {task.summary} (time limit {task.time_limit_s:g} s)")
+    return 0
+
+
 def _cmd_bench(args) -> int:
-    from .bench import bench_sim
+    from .bench import bench_experts, bench_sim
 
     if args.what in ("pretrain", "policy"):
         return _not_built(f"bench {args.what}", 5 if args.what == "pretrain" else 6)
-    results = bench_sim(steps=args.steps)
+    results = []
+    if args.what in ("sim", "all"):
+        results += bench_sim(steps=args.steps)
+    if args.what in ("experts", "all"):
+        results += bench_experts(episodes=args.episodes, workers=args.workers)
     if args.json:
         print(json.dumps(results, indent=2))
     else:
-        print(f"{'configuration':32s} {'steps/s':>9s} {'x real time':>12s}")
-        for r in results:
-            print(f"{r['name']:32s} {r['steps_per_s']:9.1f} {r['realtime_factor']:12.2f}")
+        sims = [r for r in results if "steps_per_s" in r]
+        experts = [r for r in results if "success_rate" in r]
+        for rows in (sims, experts):
+            if rows:
+                _print_table(rows)
     return 0
 
 
@@ -40,7 +68,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Teleoperation, data collection, PROPRA pretraining, diffusion-policy training and "
                     "rollout evaluation for a simulated UR5e with fingertip tactile and proximity sensors.")
     sub = parser.add_subparsers(dest="verb", metavar="COMMAND", required=True)
-    sub.add_parser("tasks", help="list the tasks with one line each")
+    tasks = sub.add_parser("tasks", help="list the tasks with one line each")
+    tasks.add_argument("name", nargs="?", help="show one task's definition (objects, regions, thresholds)")
     sub.add_parser("collect", help="collect demonstrations (keyboard, 3D mouse or scripted expert)")
     sub.add_parser("replay", help="replay a recorded episode into Rerun")
     sub.add_parser("pretrain", help="pretrain fingertip sensor encoders (PROPRA or a baseline)")
@@ -49,9 +78,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("analyze", help="representation probes: time to contact, retrieval, holdout")
     sub.add_parser("run", help="train and evaluate every condition for a task, print the paper's tables")
     bench = sub.add_parser("bench", help="speed benchmarks")
-    bench.add_argument("what", choices=["sim", "pretrain", "policy", "all"])
+    bench.add_argument("what", choices=["sim", "experts", "pretrain", "policy", "all"],
+                       help="sim: control steps/s; experts: scripted-expert success and episode statistics")
     bench.add_argument("--json", action="store_true", help="print a JSON list instead of a table")
-    bench.add_argument("--steps", type=int, default=300, help="control steps per configuration (default 300)")
+    bench.add_argument("--steps", type=int, default=300, help="sim: control steps per configuration (default 300)")
+    bench.add_argument("--episodes", type=int, default=50, help="experts: seeds per task (default 50)")
+    bench.add_argument("--workers", type=int, default=2, help="experts: processes (default 2)")
     return parser
 
 
@@ -60,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.verb == "bench":
             return _cmd_bench(args)
+        if args.verb == "tasks":
+            return _cmd_tasks(args)
         return _not_built(args.verb, NOT_BUILT[args.verb])
     except WorkbenchError as e:
         print(f"workbench {args.verb}: error: {e}", file=sys.stderr)

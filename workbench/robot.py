@@ -19,6 +19,8 @@ from .kinematics import matrix_to_rotvec, quat_to_matrix
 ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",
               "wrist_1_joint", "wrist_2_joint", "wrist_3_joint")
 FINGER_JOINTS = ("left_finger_joint", "right_finger_joint")
+PAD_STIFFNESS = 2.0e4     # N/m per contact, rubber pad over the FSR
+PAD_DAMPING = 150.0       # N s/m
 REQUIRED_LINKS = ("tool0", "tcp", "hand_camera", "left_fingertip", "right_fingertip")
 
 
@@ -79,6 +81,15 @@ class Robot:
         # All motors off except the ones we drive: PyBullet enables velocity motors by default.
         for i in range(pb.getNumJoints(self.id, physicsClientId=client)):
             pb.setJointMotorControl2(self.id, i, pb.VELOCITY_CONTROL, force=0.0, physicsClientId=client)
+        # Rubber-like pads grip, and are compliant: with rigid contacts the solver may put a whole
+        # grasp's force on any one of several touching cells; a stiff spring spreads it as a
+        # rubber pad does. The rest of the robot is smooth and rigid.
+        for name, i in self.link_index.items():
+            if "tactile_cell" in name:
+                pb.changeDynamics(self.id, i, lateralFriction=1.5, spinningFriction=0.01,
+                                  contactStiffness=PAD_STIFFNESS, contactDamping=PAD_DAMPING, physicsClientId=client)
+            elif name.endswith("fingertip"):
+                pb.changeDynamics(self.id, i, lateralFriction=1.5, spinningFriction=0.01, physicsClientId=client)
         self.tool_from_flange = self._relative(self.link_index["tool0"], self.link_index["tcp"])
         # PyBullet ignores <mimic>: couple the fingers with a gear constraint, as the 2F-140's
         # linkage does, and drive only the left one. Both then close symmetrically.

@@ -81,6 +81,15 @@ class JointCommand:
 
 
 Command = Union[TwistCommand, JointCommand]
+
+
+@dataclass(frozen=True)
+class Part:
+    """A primitive of a compound body: a box (half extents) or a z-axis cylinder (radius, length)."""
+    kind: str
+    size: tuple[float, ...]
+    position: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    orientation: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
 SceneBuilder = Callable[["World", np.random.Generator], None]
 
 
@@ -122,6 +131,7 @@ class World:
         self._reflectivity = {}
         self.table = self.add_box((0.8, 0.8, 0.025), (0.3, 0.0, -0.025), mass=0.0, color=(0.55, 0.45, 0.35, 1),
                                   reflectivity=c.table_reflectivity, friction=0.6)
+        self.objects: dict[str, int] = {}     # task objects by name, filled by the scene builder
         self.robot = Robot(cl, c.urdf)
         self._reflectivity[self.robot.id] = c.robot_reflectivity
         self.home = np.array(c.home, dtype=float)
@@ -134,6 +144,7 @@ class World:
         self._apply_targets()
         for _ in range(int(round(c.settle_s * c.physics_hz))):
             pb.stepSimulation(physicsClientId=cl)
+        self.initial_poses = {name: self.body_pose(body) for name, body in self.objects.items()}
         self.step_index = 0
         self.substep = 0
         for s in self.sensors:
@@ -199,14 +210,41 @@ class World:
             self._pending[s.name] += 1
 
     # --- scene helpers --------------------------------------------------------------------
-    def add_box(self, half_extents, position, orientation=(0, 0, 0, 1), mass: float = 0.1,
-                color=(0.8, 0.8, 0.8, 1), reflectivity: float = 0.5, friction: float = 0.8) -> int:
-        col = pb.createCollisionShape(pb.GEOM_BOX, halfExtents=half_extents, physicsClientId=self.client)
-        vis = pb.createVisualShape(pb.GEOM_BOX, halfExtents=half_extents, rgbaColor=color, physicsClientId=self.client)
-        body = pb.createMultiBody(mass, col, vis, position, orientation, physicsClientId=self.client)
-        pb.changeDynamics(body, -1, lateralFriction=friction, physicsClientId=self.client)
-        self._reflectivity[body] = reflectivity
+    def add_body(self, parts: Sequence[Part], position, orientation=(0, 0, 0, 1), mass: float = 0.1,
+                 color=(0.8, 0.8, 0.8, 1), reflectivity: float = 0.5, friction: float = 0.8,
+                 contact_stiffness: float | None = None, contact_damping: float | None = None) -> int:
+        """One rigid body made of primitive parts; mass 0 makes it static.
+
+        `contact_stiffness`/`contact_damping` (N/m, N s/m) make its contacts compliant, e.g. a sponge.
+        """
+        cl = self.client
+        kinds = [pb.GEOM_BOX if p.kind == "box" else pb.GEOM_CYLINDER for p in parts]
+        half = [list(p.size) if p.kind == "box" else [0, 0, 0] for p in parts]
+        radii = [p.size[0] if p.kind == "cylinder" else 0 for p in parts]
+        lengths = [p.size[1] if p.kind == "cylinder" else 0 for p in parts]
+        pos = [list(p.position) for p in parts]
+        orn = [list(p.orientation) for p in parts]
+        col = pb.createCollisionShapeArray(kinds, radii=radii, halfExtents=half, lengths=lengths,
+                                           collisionFramePositions=pos, collisionFrameOrientations=orn,
+                                           physicsClientId=cl)
+        vis = pb.createVisualShapeArray(kinds, radii=radii, halfExtents=half, lengths=lengths,
+                                        visualFramePositions=pos, visualFrameOrientations=orn, physicsClientId=cl)
+        body = pb.createMultiBody(mass, col, vis, position, orientation, physicsClientId=cl)
+        pb.changeVisualShape(body, -1, rgbaColor=list(color), physicsClientId=cl)
+        dyn = {"lateralFriction": friction, "spinningFriction": 0.002, "rollingFriction": 0.0005}
+        if contact_stiffness is not None:
+            dyn.update(contactStiffness=contact_stiffness, contactDamping=contact_damping or 0.1 * contact_stiffness)
+        pb.changeDynamics(body, -1, physicsClientId=cl, **dyn)
+        self.set_reflectivity(body, reflectivity)
         return body
+
+    def add_box(self, half_extents, position, orientation=(0, 0, 0, 1), **kwargs) -> int:
+        return self.add_body([Part("box", tuple(half_extents))], position, orientation, **kwargs)
+
+    def body_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """(position, quaternion xyzw) of a body's base."""
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        return np.array(pos), np.array(orn)
 
     def set_reflectivity(self, body: int, value: float) -> None:
         """Optical reflectivity in [0, 1] seen by the proximity sensors (dark sponge ~0.1, white cup ~0.9)."""

@@ -31,7 +31,7 @@ class ProximityConfig:
     own_links_prefix: str = "left_"      # hits on links of the sensor's own finger are ignored
     resting: tuple[float, ...] = (205.0, 190.0, 214.0, 181.0, 199.0, 226.0)   # ambient AD counts
     range: float = 0.06                  # m; returns fade to zero at this distance
-    d0: float = 0.004                    # m; near-field softening of 1/d^2
+    d0: float = 0.008                    # m; near-field softening of 1/d^2 (dark objects stay unsaturated)
     cone_half_angle_deg: float = 12.0
     ring_rays: int = 6                   # rays on the cone besides the central one
     gain_reference: float = 2800.0       # AD above ambient for a white (reflectivity 1) plate at 10 mm

@@ -1,0 +1,32 @@
+"""The one interface every source of commands implements: keyboard, 3D mouse, expert, policy.
+
+A device never holds the simulation: it sees the observation and answers with a command.
+"""
+
+from __future__ import annotations
+
+import abc
+
+from ..world import Command, Observation
+
+
+class Device(abc.ABC):
+    name: str = "device"
+
+    def connect(self) -> None:
+        """Open the hardware (if any). Called once before the first episode."""
+
+    def reset(self) -> None:
+        """A new episode starts."""
+
+    @abc.abstractmethod
+    def get_action(self, obs: Observation) -> Command:
+        """The command for this control step."""
+
+    @property
+    def done(self) -> bool:
+        """True once the device has nothing more to do this episode (a finished expert plan)."""
+        return False
+
+    def close(self) -> None:
+        """Release the hardware."""

@@ -1,0 +1,139 @@
+"""What a task is: a scene with randomised placement, a success predicate and a scripted expert.
+
+Numbers live in `tasks/<name>.toml` (dimensions, masses, friction, reflectivity, placement
+region, thresholds, expert timing); the behaviour lives in one small class per task kind.
+Tasks cost N, methods cost M: nothing outside this package knows which task is running.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..config import from_dict
+from ..devices.scripted import ScriptedExpert
+from ..errors import WorkbenchError
+from ..world import World
+
+# Keep-out disc around the robot base (m, world frame): objects never start there.
+ROBOT_KEEPOUT = 0.20
+
+
+@dataclass
+class Region:
+    """Uniform placement of an object's centre (m) and yaw (rad) on the table."""
+    x: tuple[float, float]
+    y: tuple[float, float]
+    yaw: tuple[float, float] = (0.0, 0.0)
+
+    def __post_init__(self):
+        for name in ("x", "y", "yaw"):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise ValueError(f"{name} = [{lo}, {hi}] is empty (lower > upper)")
+
+    def sample(self, rng: np.random.Generator) -> tuple[float, float, float]:
+        return (float(rng.uniform(*self.x)), float(rng.uniform(*self.y)), float(rng.uniform(*self.yaw)))
+
+
+@dataclass
+class ExpertTiming:
+    """Randomised pacing of the scripted expert (control steps unless stated)."""
+    start_wait: tuple[int, int] = (5, 20)        # operator reaction before moving
+    transfer_speed: tuple[float, float] = (0.08, 0.11)    # m/s towards the pre-grasp pose
+    approach_speed: tuple[float, float] = (0.025, 0.033)  # m/s for the final descent
+    approach_height: tuple[float, float] = (0.08, 0.11)   # m above the grasp pose where descent starts
+    close_steps: tuple[int, int] = (30, 45)      # gripper closing ramp, like a held key
+    settle_steps: tuple[int, int] = (12, 22)     # hold after closing
+    lift_speed: tuple[float, float] = (0.06, 0.08)
+    hold_steps: tuple[int, int] = (35, 55)       # hold at the end
+    offset: float = 0.004                        # m, uniform grasp-point error per axis
+    tremor: float = 0.004                        # m/s, hand tremor on the twist
+
+    def draw(self, rng: np.random.Generator) -> dict:
+        out = {}
+        for name, value in vars(self).items():
+            if isinstance(value, tuple):
+                lo, hi = value
+                out[name] = int(rng.integers(lo, hi + 1)) if isinstance(lo, int) else float(rng.uniform(lo, hi))
+            else:
+                out[name] = value
+        return out
+
+
+def yaw_quat(yaw: float) -> tuple[float, float, float, float]:
+    return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
+
+
+def quat_yaw(q) -> float:
+    x, y, z, w = q
+    return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+class Task(abc.ABC):
+    """A task built from its TOML file. Subclasses set `Config` (a dataclass) and implement
+    `build`, `success` and `plan`."""
+
+    Config: type
+
+    def __init__(self, name: str, path: Path, data: dict):
+        self.name = name
+        self.path = path
+        meta = {k: data.pop(k) for k in ("kind", "title", "summary", "time_limit_s") if k in data}
+        for key in ("title", "summary", "time_limit_s"):
+            if key not in meta:
+                raise WorkbenchError(f"{path}: missing key {key!r}")
+        self.title = str(meta["title"])
+        self.summary = str(meta["summary"])
+        self.time_limit_s = float(meta["time_limit_s"])
+        if self.time_limit_s <= 0:
+            raise WorkbenchError(f"{path}: time_limit_s must be positive, got {self.time_limit_s}")
+        self.config = from_dict(self.Config, data, str(path))
+
+    # --- scene ------------------------------------------------------------------------------
+    @abc.abstractmethod
+    def build(self, world: World, rng: np.random.Generator) -> None:
+        """Add the task's objects (registered in `world.objects` by name) at randomised poses."""
+
+    def place_apart(self, rng: np.random.Generator, regions: dict[str, Region], radii: dict[str, float],
+                    clearance: float = 0.02, tries: int = 200) -> dict[str, tuple[float, float, float]]:
+        """Sample one pose per object so that footprints (discs) neither overlap each other nor
+        the robot's base; a clear error if the regions do not allow it."""
+        for _ in range(tries):
+            poses = {name: region.sample(rng) for name, region in regions.items()}
+            ok = all(math.hypot(x, y) > ROBOT_KEEPOUT + radii[n] for n, (x, y, _) in poses.items())
+            names = list(poses)
+            for i, a in enumerate(names):
+                for b in names[i + 1:]:
+                    d = math.dist(poses[a][:2], poses[b][:2])
+                    ok &= d > radii[a] + radii[b] + clearance
+            if ok:
+                return poses
+        raise WorkbenchError(f"task {self.name}: could not place {', '.join(regions)} apart and clear of the robot "
+                             f"in {tries} tries; widen the regions in {self.path}")
+
+    # --- outcome ----------------------------------------------------------------------------
+    @abc.abstractmethod
+    def success(self, world: World) -> bool:
+        """Whether the task is accomplished in the current simulation state."""
+
+    # --- expert -----------------------------------------------------------------------------
+    @abc.abstractmethod
+    def plan(self, world: World, rng: np.random.Generator) -> list:
+        """The expert's segments for this episode, from the objects' initial poses."""
+
+    def expert(self, world: World, rng: np.random.Generator) -> ScriptedExpert:
+        timing = getattr(self.config, "expert", ExpertTiming())
+        return ScriptedExpert(self.plan(world, rng), rng, tremor=timing.tremor)
+
+    def max_steps(self, control_hz: int) -> int:
+        return int(round(self.time_limit_s * control_hz))
+
+    def describe_objects(self, world: World) -> dict:
+        """Initial object poses for the episode record."""
+        return {name: {"position": [round(float(v), 5) for v in pos], "yaw": round(quat_yaw(orn), 5)}
+                for name, (pos, orn) in world.initial_poses.items()}

@@ -1,0 +1,74 @@
+"""Task objects assembled from primitive parts (fast to render, exact to collide).
+
+Every builder puts the body's frame at the centre of its footprint on the table (z = 0 at the
+bottom) unless stated, and returns the PyBullet body id.
+"""
+
+from __future__ import annotations
+
+import math
+
+from ..world import Part, World
+from .base import yaw_quat
+
+
+def cup(world: World, x: float, y: float, yaw: float, radius: float, height: float, wall: float, mass: float,
+        color, reflectivity: float, friction: float, segments: int = 16) -> int:
+    """A hollow cylinder with a bottom: a ring of wall boxes around a disc."""
+    parts = [Part("cylinder", (radius, 0.008), (0.0, 0.0, 0.004))]
+    half_t = radius * math.tan(math.pi / segments) + 0.001
+    r_c = radius - wall / 2
+    for k in range(segments):
+        a = 2 * math.pi * k / segments
+        parts.append(Part("box", (wall / 2, half_t, height / 2), (r_c * math.cos(a), r_c * math.sin(a), height / 2),
+                          yaw_quat(a)))
+    return world.add_body(parts, (x, y, 0.0), yaw_quat(yaw), mass=mass, color=color,
+                          reflectivity=reflectivity, friction=friction)
+
+
+def block(world: World, x: float, y: float, yaw: float, size, mass: float, color, reflectivity: float,
+          friction: float, stiffness: float | None = None, damping: float | None = None) -> int:
+    """A box of full size (sx, sy, sz) resting on the table; stiffness makes it compliant (a sponge)."""
+    sx, sy, sz = size
+    return world.add_body([Part("box", (sx / 2, sy / 2, sz / 2), (0.0, 0.0, sz / 2))], (x, y, 0.0), yaw_quat(yaw),
+                          mass=mass, color=color, reflectivity=reflectivity, friction=friction,
+                          contact_stiffness=stiffness, contact_damping=damping)
+
+
+def rod(world: World, x: float, y: float, yaw: float, radius: float, length: float, mass: float, color,
+        reflectivity: float, friction: float) -> int:
+    """A cylinder lying on the table along its local x axis (a pen); frame at its centre."""
+    along_x = (0.0, math.sin(math.pi / 4), 0.0, math.cos(math.pi / 4))
+    return world.add_body([Part("cylinder", (radius, length), (0.0, 0.0, 0.0), along_x)], (x, y, radius),
+                          yaw_quat(yaw), mass=mass, color=color, reflectivity=reflectivity, friction=friction)
+
+
+def open_box(world: World, x: float, y: float, yaw: float, inner, wall: float, height: float, mass: float,
+             color, reflectivity: float, friction: float) -> int:
+    """A container open at the top, inner size (ix, iy), walls `wall` thick and `height` tall."""
+    ix, iy = inner
+    ox, oy = ix / 2 + wall, iy / 2 + wall
+    parts = [
+        Part("box", (ox, oy, wall / 2), (0.0, 0.0, wall / 2)),
+        Part("box", (wall / 2, oy, height / 2), (ix / 2 + wall / 2, 0.0, height / 2)),
+        Part("box", (wall / 2, oy, height / 2), (-ix / 2 - wall / 2, 0.0, height / 2)),
+        Part("box", (ix / 2, wall / 2, height / 2), (0.0, iy / 2 + wall / 2, height / 2)),
+        Part("box", (ix / 2, wall / 2, height / 2), (0.0, -iy / 2 - wall / 2, height / 2)),
+    ]
+    return world.add_body(parts, (x, y, 0.0), yaw_quat(yaw), mass=mass, color=color,
+                          reflectivity=reflectivity, friction=friction)
+
+
+def lid(world: World, x: float, y: float, z: float, yaw: float, inner, wall: float, thickness: float,
+        handle, mass: float, color, reflectivity: float, friction: float) -> int:
+    """A lid for `open_box`: a plate over the walls, a lip that seats it inside them, and a handle
+    bar of full size `handle` (along x, across y, height) on top. Frame at the plate's bottom centre."""
+    ix, iy = inner
+    hx, hy, hz = handle
+    parts = [
+        Part("box", (ix / 2 + wall + 0.004, iy / 2 + wall + 0.004, thickness / 2), (0.0, 0.0, thickness / 2)),
+        Part("box", (ix / 2 - 0.003, iy / 2 - 0.003, 0.005), (0.0, 0.0, -0.005)),
+        Part("box", (hx / 2, hy / 2, hz / 2), (0.0, 0.0, thickness + hz / 2)),
+    ]
+    return world.add_body(parts, (x, y, z), yaw_quat(yaw), mass=mass, color=color,
+                          reflectivity=reflectivity, friction=friction)
