@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from .errors import WorkbenchError
 
-NOT_BUILT = {
-    "collect": 4, "replay": 4, "pretrain": 5, "analyze": 5,
+NOT_BUILT = { "pretrain": 5, "analyze": 5,
     "train": 6, "eval": 6, "run": 7,
 }
 
@@ -33,6 +33,33 @@ def _cmd_tasks(args) -> int:
     for name in task_names():
         task = load_task(name)
         print(f"{name:12s} {task.title:11s} {task.summary} (time limit {task.time_limit_s:g} s)")
+    return 0
+
+
+def _cmd_collect(args) -> int:
+    from .collect import CollectConfig, collect_scripted
+    from .tasks import load_task
+
+    load_task(args.task)                      # unknown task: list the valid ones, exit 2
+    cfg = CollectConfig(task=args.task, out=Path(args.out), episodes=args.episodes, device=args.device,
+                        seed=args.seed, image_size=args.image_size, image_format=args.image_format,
+                        workers=args.workers, keep_failures=args.keep_failures, rerun=args.rerun,
+                        rerun_save=Path(args.rerun_save) if args.rerun_save else None)
+    if args.device == "scripted":
+        summary = collect_scripted(cfg)
+    else:
+        from .teleop import collect_teleop
+        summary = collect_teleop(cfg)
+    print(f"{summary['out']}: {summary['episodes']} {args.task} episodes "
+          f"({summary['added']} added, {summary['failures']} failed attempts discarded)")
+    return 0
+
+
+def _cmd_replay(args) -> int:
+    from .replay import replay
+
+    replay(Path(args.dir), episode=args.episode, spawn=args.rerun_save is None,
+           save=Path(args.rerun_save) if args.rerun_save else None)
     return 0
 
 
@@ -62,6 +89,12 @@ def _not_built(verb: str, issue: int) -> int:
     return 2
 
 
+def _add_rerun_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--rerun", action="store_true", help="stream to a Rerun viewer (spawned or connected)")
+    g.add_argument("--rerun-save", metavar="FILE.rrd", help="log to an .rrd file (works headless)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="workbench",
@@ -70,8 +103,22 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="verb", metavar="COMMAND", required=True)
     tasks = sub.add_parser("tasks", help="list the tasks with one line each")
     tasks.add_argument("name", nargs="?", help="show one task's definition (objects, regions, thresholds)")
-    sub.add_parser("collect", help="collect demonstrations (keyboard, 3D mouse or scripted expert)")
-    sub.add_parser("replay", help="replay a recorded episode into Rerun")
+    collect = sub.add_parser("collect", help="collect demonstrations (keyboard, 3D mouse or scripted expert)")
+    collect.add_argument("--task", required=True, help="task name (see `workbench tasks`)")
+    collect.add_argument("--device", required=True, choices=["keyboard", "spacemouse", "scripted"])
+    collect.add_argument("--episodes", type=int, required=True, help="episodes the folder should hold")
+    collect.add_argument("--out", required=True, help="dataset folder (created, or topped up if it exists)")
+    collect.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    collect.add_argument("--headless", action="store_true", help="no window (scripted device only)")
+    collect.add_argument("--image-size", type=int, default=224, help="camera resolution, square (default 224)")
+    collect.add_argument("--image-format", choices=["jpeg", "png"], default="jpeg")
+    collect.add_argument("--workers", type=int, default=1, help="scripted: parallel processes (default 1)")
+    collect.add_argument("--keep-failures", action="store_true", help="scripted: also save failed episodes")
+    _add_rerun_flags(collect)
+    replay = sub.add_parser("replay", help="replay a recorded episode into Rerun")
+    replay.add_argument("dir", help="dataset folder")
+    replay.add_argument("--episode", type=int, help="episode index (default: all)")
+    replay.add_argument("--rerun-save", metavar="FILE.rrd", help="write an .rrd file instead of spawning a viewer")
     sub.add_parser("pretrain", help="pretrain fingertip sensor encoders (PROPRA or a baseline)")
     sub.add_parser("train", help="train a diffusion policy")
     sub.add_parser("eval", help="evaluate a policy by rollouts")
@@ -94,6 +141,10 @@ def main(argv: list[str] | None = None) -> int:
             return _cmd_bench(args)
         if args.verb == "tasks":
             return _cmd_tasks(args)
+        if args.verb == "collect":
+            return _cmd_collect(args)
+        if args.verb == "replay":
+            return _cmd_replay(args)
         return _not_built(args.verb, NOT_BUILT[args.verb])
     except WorkbenchError as e:
         print(f"workbench {args.verb}: error: {e}", file=sys.stderr)

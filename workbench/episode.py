@@ -2,8 +2,11 @@
 
 The same loop records teleop demonstrations, generates scripted ones and evaluates policies:
 
-    obs_0 = reset(seed) ─► device.get_action(obs_t) = a_t ─► world.step(a_t) = obs_{t+1} ─► ...
-                                         └─ on_step(obs_t, a_t) (recording, live views)
+    obs_0 = reset(seed) ─► a_t = device.get_action(obs_t) ─► obs_{t+1} = world.step(a_t) ─► ...
+                                    └─ each step yields the recorded pair (obs_t, a_t)
+
+`EpisodeLoop` advances one control step per call (the teleop window drives it frame by frame);
+`run_episode` runs it to the end (experts, evaluation).
 """
 
 from __future__ import annotations
@@ -24,8 +27,8 @@ StepCallback = Callable[[Observation, np.ndarray], None]
 class EpisodeResult:
     seed: int
     steps: int                 # control steps taken (number of actions)
-    success: bool
-    success_step: int | None   # first step at which the task's predicate held
+    success: bool              # the task's predicate at the end of the episode
+    success_step: int | None   # first step at which the predicate held
     timed_out: bool
 
 
@@ -34,33 +37,52 @@ def expert_rng(seed: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2,)))
 
 
+class EpisodeLoop:
+    """Reset on construction; `step()` applies one action and returns the pair (obs_t, a_t).
+
+    The episode is finished when the device is done, at the task's time limit, or (with
+    `stop_after_success_s`, as in evaluation and teleop) once success has held that long.
+    Without a device, the task's scripted expert acts.
+    """
+
+    def __init__(self, world: World, task: Task, seed: int, device: Device | None = None,
+                 stop_after_success_s: float | None = None):
+        self.world, self.task, self.seed = world, task, seed
+        self.obs = world.reset(seed, task.build)
+        self.device = device if device is not None else task.expert(world, expert_rng(seed))
+        self.device.reset()
+        hz = world.config.control_hz
+        self.limit = task.max_steps(hz)
+        self.hold = None if stop_after_success_s is None else int(round(stop_after_success_s * hz))
+        self.t, self.held, self.success_step = 0, 0, None
+
+    @property
+    def finished(self) -> bool:
+        return (self.t >= self.limit or self.device.done
+                or (self.hold is not None and self.held >= self.hold))
+
+    def step(self) -> tuple[Observation, np.ndarray]:
+        obs = self.obs
+        self.obs = self.world.step(self.device.get_action(obs))
+        action = self.world.action
+        self.t += 1
+        if self.task.success(self.world):
+            self.success_step = self.t if self.success_step is None else self.success_step
+            self.held += 1
+        else:
+            self.held = 0
+        return obs, action
+
+    def result(self) -> EpisodeResult:
+        return EpisodeResult(seed=self.seed, steps=self.t, success=self.task.success(self.world),
+                             success_step=self.success_step, timed_out=self.t >= self.limit and not self.device.done)
+
+
 def run_episode(world: World, task: Task, seed: int, device: Device | None = None,
                 on_step: StepCallback | None = None, stop_after_success_s: float | None = None) -> EpisodeResult:
-    """Run one episode. Without a device, the task's scripted expert acts.
-
-    The episode ends when the device is done, at the task's time limit, or (if
-    `stop_after_success_s` is set, as in evaluation) once success has held that long.
-    """
-    obs = world.reset(seed, task.build)
-    if device is None:
-        device = task.expert(world, expert_rng(seed))
-    device.reset()
-    limit = task.max_steps(world.config.control_hz)
-    hold = None if stop_after_success_s is None else int(round(stop_after_success_s * world.config.control_hz))
-    success_step, held, t = None, 0, 0
-    while t < limit and not device.done:
-        command = device.get_action(obs)
-        next_obs = world.step(command)
+    loop = EpisodeLoop(world, task, seed, device, stop_after_success_s)
+    while not loop.finished:
+        obs, action = loop.step()
         if on_step is not None:
-            on_step(obs, world.action)
-        obs = next_obs
-        t += 1
-        if task.success(world):
-            success_step = t if success_step is None else success_step
-            held += 1
-            if hold is not None and held >= hold:
-                break
-        else:
-            held = 0
-    return EpisodeResult(seed=seed, steps=t, success=task.success(world), success_step=success_step,
-                         timed_out=t >= limit and not device.done)
+            on_step(obs, action)
+    return loop.result()

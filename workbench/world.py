@@ -204,6 +204,12 @@ class World:
             raise WorkbenchError(f"unknown sensor {modality!r}; expected one of: {', '.join(self.buffers)}")
         return self.buffers[modality].history(length or self.config.history)
 
+    def sensor(self, name: str) -> SensorModality:
+        for s in self.sensors:
+            if s.name == name:
+                return s
+        raise WorkbenchError(f"unknown sensor {name!r}; expected one of: {', '.join(self.buffers)}")
+
     def _sample(self) -> None:
         for s in self.sensors:
             self.buffers[s.name].push(self.time, s.read(self))

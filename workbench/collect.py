@@ -1,0 +1,214 @@
+"""Collecting demonstrations into a dataset folder: scripted experts (headless, both cores) or a
+person at the teleop window. Both record through the same episode loop and bag writer.
+
+    reset (randomised placement) ─► operate / record ─► success from the task (or the operator)
+          ─► save or discard ─► next, until N episodes are saved; reopening a folder resumes it
+"""
+
+from __future__ import annotations
+
+import datetime
+import shutil
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .cameras import default_cameras
+from .data.bag import BagWriter
+from .data.dataset import DatasetWriter
+from .episode import EpisodeLoop, EpisodeResult
+from .errors import WorkbenchError
+from .phases import contact_onset
+from .rerun_log import RerunLogger, log_live_step
+from .robot import ARM_JOINTS, FINGER_JOINTS
+from .tasks import Task, load_task
+from .world import World, WorldConfig
+
+
+@dataclass
+class CollectConfig:
+    task: str
+    out: Path
+    episodes: int
+    device: str = "scripted"
+    seed: int = 0
+    image_size: int = 224
+    image_format: str = "jpeg"
+    workers: int = 1                   # scripted only: processes recording episodes side by side
+    keep_failures: bool = False        # scripted only: also save episodes the expert failed
+    rerun: bool = False
+    rerun_save: Path | None = None
+
+    def __post_init__(self):
+        if self.episodes < 1:
+            raise WorkbenchError(f"--episodes must be at least 1, got {self.episodes}")
+        if self.workers < 1:
+            raise WorkbenchError(f"--workers must be at least 1, got {self.workers}")
+
+    def settings(self) -> dict:
+        return {"task": self.task, "seed": self.seed, "image_size": self.image_size,
+                "image_format": self.image_format}
+
+
+def make_world(image_size: int, gui: bool = False) -> World:
+    return World(WorldConfig(cameras=default_cameras(image_size), gui=gui))
+
+
+def episode_record(world: World, task: Task, result: EpisodeResult, device: str, onset: int | None) -> dict:
+    """The /episode JSON: what is needed to interpret and reproduce the episode."""
+    c = world.config
+    return {
+        "task": task.name, "seed": result.seed, "device": device, "steps": result.steps,
+        "success": result.success, "success_detected": result.success, "success_step": result.success_step,
+        "contact_onset": onset,
+        "objects": task.describe_objects(world),
+        "rates": {"control_hz": c.control_hz, "sensor_hz": c.sensor_hz, "physics_hz": c.physics_hz},
+        "calibration": {s.name: s.calibration() for s in world.sensors},
+        "cameras": {name: {"width": cc.width, "height": cc.height, "fov_deg": cc.fov_deg}
+                    for name, cc in c.cameras.items()},
+        "joint_names": list(ARM_JOINTS + FINGER_JOINTS),
+        "state": "tcp position (3), tcp rotation vector (3), finger openings left/right (2); measured",
+        "action": "commanded arm joint positions (6, rad) + commanded gripper opening (1, m)",
+        "software": f"workbench {__version__}",
+        "recorded_at": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+class EpisodeRecorder:
+    """Writes the (obs_t, a_t) pairs of one episode into a bag; `finish` adds /episode and closes."""
+
+    def __init__(self, world: World, path: Path, image_format: str, logger: RerunLogger | None = None,
+                 episode_index: int = 0):
+        shutil.rmtree(path, ignore_errors=True)
+        self.world, self.path, self.logger, self.episode_index = world, path, logger, episode_index
+        self.writer = BagWriter(path, list(ARM_JOINTS + FINGER_JOINTS), world.config.control_hz, image_format)
+        self.tactile: list[np.ndarray] = []        # latest tactile sample per step, for the contact onset
+        self.resting = {s.name: s.resting() for s in world.sensors}
+
+    def __call__(self, obs, action) -> None:
+        self.writer.write_step(obs, action)
+        if "tactile" in obs.samples:
+            self.tactile.append(obs.samples["tactile"][1][-1])
+        if self.logger is not None:
+            log_live_step(self.logger, self.episode_index, obs, action, self.resting)
+
+    def finish(self, task: Task, result: EpisodeResult, device: str, success: bool | None = None) -> dict:
+        """Close the bag. `success` overrides the task's verdict (an operator's mark)."""
+        onset = contact_onset(np.array(self.tactile), self.resting["tactile"]) if self.tactile else None
+        record = episode_record(self.world, task, result, device, onset)
+        if success is not None:
+            record["success"] = bool(success)
+        self.writer.close(record)
+        return record
+
+    def abort(self) -> None:
+        self.writer.abort()
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
+def record_episode(world: World, task: Task, seed: int, path: Path, image_format: str,
+                   logger: RerunLogger | None = None, episode_index: int = 0) -> tuple[dict, EpisodeResult]:
+    """Run the task's expert for one episode and record it into a bag at `path`."""
+    recorder = None
+    try:
+        loop = EpisodeLoop(world, task, seed)
+        recorder = EpisodeRecorder(world, path, image_format, logger, episode_index)
+        while not loop.finished:
+            recorder(*loop.step())
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
+    result = loop.result()
+    return recorder.finish(task, result, "scripted"), result
+
+
+# --- scripted collection, optionally in worker processes --------------------------------------
+
+_worker: dict = {}
+
+
+def _init_worker(task_name: str, image_size: int) -> None:
+    _worker["task"] = load_task(task_name)
+    _worker["world"] = make_world(image_size)
+
+
+def _record_seed(args: tuple[int, str, str]) -> tuple[int, dict, bool]:
+    seed, path, image_format = args
+    record, result = record_episode(_worker["world"], _worker["task"], seed, Path(path), image_format)
+    return seed, record, result.success
+
+
+def _progress(total: int, initial: int, desc: str):
+    from tqdm import tqdm
+    return tqdm(total=total, initial=initial, desc=desc, unit="ep", dynamic_ncols=True)
+
+
+def collect_scripted(cfg: CollectConfig) -> dict:
+    """Record expert episodes until the folder holds `cfg.episodes`; returns a summary."""
+    task = load_task(cfg.task)
+    ds = DatasetWriter(cfg.out, cfg.settings())
+    start = ds.count
+    attempts, failures = 0, 0
+    bar = _progress(cfg.episodes, start, f"collect {cfg.task}")
+    logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
+
+    def handle(seed: int, record: dict, success: bool, path: Path) -> None:
+        nonlocal attempts, failures
+        attempts += 1
+        if success or cfg.keep_failures:
+            ds.add(path, record)
+            bar.update(1)
+        else:
+            failures += 1
+            ds.discard(path)
+            ds.skip_seed(seed)
+        bar.set_postfix(failed=failures)
+
+    try:
+        if cfg.workers == 1 or cfg.episodes - start <= 1 or logger is not None:
+            world = make_world(cfg.image_size)
+            try:
+                while ds.count < cfg.episodes:
+                    seed = ds.next_seed
+                    path = ds.tmp_path(seed)
+                    record, result = record_episode(world, task, seed, path, cfg.image_format, logger=logger,
+                                                    episode_index=ds.count)
+                    handle(seed, record, result.success, path)
+            finally:
+                world.close()
+        else:
+            _collect_parallel(cfg, ds, handle)
+    finally:
+        bar.close()
+        if logger is not None:
+            logger.close()
+    return {"out": str(cfg.out), "task": cfg.task, "episodes": ds.count, "added": ds.count - start,
+            "attempts": attempts, "failures": failures}
+
+
+def _collect_parallel(cfg: CollectConfig, ds: DatasetWriter, handle) -> None:
+    """Seeds go to worker processes in order; results are saved in seed order, so the dataset is
+    the same whatever the number of workers. Only as many seeds as episodes still missing are in
+    flight, so no finished work is thrown away at the end."""
+    next_seed = ds.next_seed
+    pending: dict[int, tuple] = {}
+    with ProcessPoolExecutor(cfg.workers, initializer=_init_worker, initargs=(cfg.task, cfg.image_size)) as pool:
+        try:
+            while ds.count < cfg.episodes:
+                while len(pending) < min(2 * cfg.workers, cfg.episodes - ds.count):
+                    path = ds.tmp_path(next_seed)
+                    pending[next_seed] = (pool.submit(_record_seed, (next_seed, str(path), cfg.image_format)), path)
+                    next_seed += 1
+                seed = min(pending)
+                future, path = pending.pop(seed)
+                _, record, success = future.result()
+                handle(seed, record, success, path)
+        finally:
+            for future, _ in pending.values():
+                future.cancel()
+            pool.shutdown(wait=True, cancel_futures=True)
+            ds.remove_temporaries()

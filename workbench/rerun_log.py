@@ -1,0 +1,97 @@
+"""Rerun logging shared by collect, replay and evaluation.
+
+Layout (like LeRobot's): one 2-D view per camera, time series for the fingertip sensors (with
+the 150 AD contact threshold above each tactile channel's rest), robot state and action.
+Timelines: `frame_index` (control step within the episode), `episode_index`, `timestamp` (s).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from .phases import CONTACT_THRESHOLD_AD, PHASE_NAMES
+
+STATE_NAMES = ["x", "y", "z", "rx", "ry", "rz", "finger_left", "finger_right"]
+
+
+def blueprint() -> rrb.Blueprint:
+    return rrb.Blueprint(rrb.Horizontal(
+        rrb.Vertical(rrb.Spatial2DView(origin="camera/hand", name="hand camera"),
+                     rrb.Spatial2DView(origin="camera/front", name="front camera")),
+        rrb.Vertical(rrb.TimeSeriesView(origin="sensors/tactile", name="tactile [AD]"),
+                     rrb.TimeSeriesView(origin="sensors/proximity", name="proximity [AD]"),
+                     rrb.TimeSeriesView(origin="state", name="q_t"),
+                     rrb.TimeSeriesView(origin="action", name="a_t"),
+                     rrb.TimeSeriesView(origin="phase", name="phase (0 pre, 1 approach, 2 contact)")),
+        column_shares=[1, 2]))
+
+
+class RerunLogger:
+    """One recording stream; `spawn` opens/connects a viewer, `save` writes an .rrd file headless."""
+
+    def __init__(self, spawn: bool = False, save: Path | None = None, app_id: str = "workbench"):
+        self.rec = rr.RecordingStream(app_id)
+        if save is not None:
+            Path(save).parent.mkdir(parents=True, exist_ok=True)
+            self.rec.save(str(save), default_blueprint=blueprint())
+        if spawn:
+            self.rec.spawn(default_blueprint=blueprint())
+        self.last_phase = None
+
+    def _time(self, episode: int, step: int, seconds: float) -> None:
+        self.rec.set_time("episode_index", sequence=episode)
+        self.rec.set_time("frame_index", sequence=step)
+        self.rec.set_time("timestamp", duration=seconds)
+
+    def log_sensor_samples(self, episode: int, step: int, modality: str, times_s: np.ndarray, counts: np.ndarray,
+                           resting: np.ndarray | None = None) -> None:
+        """100 Hz samples, each at its own time; tactile also draws rest + 150 AD per channel."""
+        for t, v in zip(times_s, counts):
+            self._time(episode, step, float(t))
+            self.rec.log(f"sensors/{modality}", rr.Scalars(np.asarray(v, dtype=float)))
+            if modality == "tactile" and resting is not None:
+                self.rec.log("sensors/tactile/contact_threshold", rr.Scalars(np.asarray(resting) + CONTACT_THRESHOLD_AD))
+
+    def log_step(self, episode: int, step: int, seconds: float, images: dict[str, np.ndarray], state: np.ndarray,
+                 action: np.ndarray, phase: int | None = None) -> None:
+        self._time(episode, step, seconds)
+        for cam, rgb in images.items():
+            self.rec.log(f"camera/{cam}", rr.Image(rgb))
+        self.rec.log("state", rr.Scalars(np.asarray(state, dtype=float)))
+        self.rec.log("action", rr.Scalars(np.asarray(action, dtype=float)))
+        if phase is not None:
+            self.rec.log("phase", rr.Scalars(float(phase)))
+            if phase != self.last_phase:
+                self.rec.log("events", rr.TextLog(f"step {step}: {PHASE_NAMES[phase]}"))
+                self.last_phase = phase
+
+    def log_text(self, text: str) -> None:
+        self.rec.log("events", rr.TextLog(text))
+
+    def close(self) -> None:
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+def log_live_step(logger: RerunLogger, episode: int, obs, action, resting: dict) -> None:
+    """Log one control step as it happens (collect --rerun, eval)."""
+    for modality, (times, counts) in obs.samples.items():
+        logger.log_sensor_samples(episode, obs.step, modality, times, counts, resting.get(modality))
+    logger.log_step(episode, obs.step, obs.time, obs.images, obs.state, action)
+
+
+def log_recorded_episode(logger: RerunLogger, episode_index: int, ep) -> None:
+    """Log a recorded episode (workbench replay), phase labels included."""
+    phases = ep.phases
+    for m, (times, counts) in ep.sensors.items():
+        step_of = np.searchsorted(ep.step_ns, times, side="left")
+        for k in range(len(times)):
+            logger.log_sensor_samples(episode_index, int(step_of[k]), m, times[k:k + 1] / 1e9, counts[k:k + 1],
+                                      ep.resting(m) if m == "tactile" else None)
+    for t in range(ep.length):
+        images = {cam: frames[t] for cam, frames in ep.images.items()}
+        logger.log_step(episode_index, t, ep.step_ns[t] / 1e9, images, ep.state[t], ep.action[t], int(phases[t]))
