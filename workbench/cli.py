@@ -9,9 +9,7 @@ from pathlib import Path
 
 from .errors import WorkbenchError
 
-NOT_BUILT = { "pretrain": 5, "analyze": 5,
-    "train": 6, "eval": 6, "run": 7,
-}
+NOT_BUILT = ("pretrain", "analyze", "train", "eval", "run")
 
 
 def _print_table(rows: list[dict]) -> None:
@@ -41,11 +39,13 @@ def _cmd_collect(args) -> int:
     from .tasks import load_task
 
     load_task(args.task)                      # unknown task: list the valid ones, exit 2
+    if args.headless and args.device != "scripted":
+        raise WorkbenchError(f"--headless needs --device scripted; --device {args.device} is operated in the window")
     cfg = CollectConfig(task=args.task, out=Path(args.out), episodes=args.episodes, device=args.device,
                         seed=args.seed, image_size=args.image_size, image_format=args.image_format,
                         workers=args.workers, keep_failures=args.keep_failures, rerun=args.rerun,
                         rerun_save=Path(args.rerun_save) if args.rerun_save else None)
-    if args.device == "scripted":
+    if args.device == "scripted" and args.headless:
         summary = collect_scripted(cfg)
     else:
         from .teleop import collect_teleop
@@ -67,7 +67,7 @@ def _cmd_bench(args) -> int:
     from .bench import bench_experts, bench_sim
 
     if args.what in ("pretrain", "policy"):
-        return _not_built(f"bench {args.what}", 5 if args.what == "pretrain" else 6)
+        return _not_built(f"bench {args.what}")
     results = []
     if args.what in ("sim", "all"):
         results += bench_sim(steps=args.steps)
@@ -84,8 +84,8 @@ def _cmd_bench(args) -> int:
     return 0
 
 
-def _not_built(verb: str, issue: int) -> int:
-    print(f"workbench {verb}: not built yet (planned in issue {issue})", file=sys.stderr)
+def _not_built(verb: str) -> int:
+    print(f"workbench {verb}: not built yet", file=sys.stderr)
     return 2
 
 
@@ -109,7 +109,8 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--episodes", type=int, required=True, help="episodes the folder should hold")
     collect.add_argument("--out", required=True, help="dataset folder (created, or topped up if it exists)")
     collect.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
-    collect.add_argument("--headless", action="store_true", help="no window (scripted device only)")
+    collect.add_argument("--headless", action="store_true",
+                         help="no window (scripted device only; without it the window shows the expert at work)")
     collect.add_argument("--image-size", type=int, default=224, help="camera resolution, square (default 224)")
     collect.add_argument("--image-format", choices=["jpeg", "png"], default="jpeg")
     collect.add_argument("--workers", type=int, default=1, help="scripted: parallel processes (default 1)")
@@ -136,16 +137,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "bench": _cmd_bench}
     try:
-        if args.verb == "bench":
-            return _cmd_bench(args)
-        if args.verb == "tasks":
-            return _cmd_tasks(args)
-        if args.verb == "collect":
-            return _cmd_collect(args)
-        if args.verb == "replay":
-            return _cmd_replay(args)
-        return _not_built(args.verb, NOT_BUILT[args.verb])
+        if args.verb in NOT_BUILT:
+            return _not_built(args.verb)
+        return commands[args.verb](args)
     except WorkbenchError as e:
         print(f"workbench {args.verb}: error: {e}", file=sys.stderr)
         return 2

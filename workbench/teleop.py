@@ -175,11 +175,15 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
         raise WorkbenchError("--workers applies to --device scripted only")
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     keyboard = KeyboardDevice()
-    spacemouse = None
-    if cfg.device == "spacemouse":
-        spacemouse = SpaceMouseDevice(spacemouse_reader)
+    spacemouse = SpaceMouseDevice(spacemouse_reader) if cfg.device == "spacemouse" else None
+    watch = cfg.device == "scripted"           # the expert acts; the window only shows it
     world = make_world(cfg.image_size)
-    window = TeleopWindow(list(world.cameras), SPACEMOUSE_HELP if spacemouse else [])
+    try:
+        window = TeleopWindow(list(world.cameras), SPACEMOUSE_HELP if spacemouse else [])
+    except Exception as e:   # noqa: BLE001 - pygame.error and friends
+        world.close()
+        raise WorkbenchError(f"cannot open the teleop window ({e}); on a machine without a display use "
+                             "--device scripted --headless") from None
     pg = window.pg
     if spacemouse is not None:
         spacemouse.connect()
@@ -193,10 +197,15 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
     try:
         while ds.count < cfg.episodes and not quit_requested:
             seed = ds.next_seed
-            loop = EpisodeLoop(world, task, seed, device, stop_after_success_s=1.0)
+            loop = EpisodeLoop(world, task, seed, None if watch else device,
+                               stop_after_success_s=None if watch else 1.0)
             status = Status(task.title, ds.count + 1, cfg.episodes, speed=keyboard.speed_scale)
             recorder = None
             episode_done = False
+            pending: list[str] = []               # session actions raised by the loop itself
+            if watch:
+                recorder = EpisodeRecorder(world, ds.tmp_path(seed), cfg.image_format, logger, ds.count)
+                status.state = RECORDING
             while not episode_done:
                 if max_frames is not None and frame >= max_frames:
                     quit_requested = True
@@ -204,7 +213,7 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
                 if frame_hook is not None:
                     frame_hook(frame)
                 frame += 1
-                action_keys = []
+                action_keys, pending = pending, []
                 for event in pg.event.get():
                     if event.type == pg.QUIT:
                         action_keys.append("escape")
@@ -262,6 +271,8 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
                     if loop.finished:
                         status.state = REVIEW
                         status.message = "success held 1 s" if loop.result().success else "time limit"
+                        if watch:                 # the expert's episodes save themselves if they succeed
+                            pending.append("return" if loop.result().success else "backspace")
                 obs = loop.obs
                 rest = {s.name: s.resting() for s in world.sensors}
                 window.draw(obs.images, world.sensor_history("tactile", 1)[0], rest["tactile"],
