@@ -1,0 +1,1 @@
+"""Sources of commands: keyboard, 3D mouse, scripted experts (and, later, policies)."""

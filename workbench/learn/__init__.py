@@ -1,0 +1,1 @@
+"""Learning: sensor/anchor/image encoders, PROPRA pretraining and its baselines, probes."""
