@@ -1,0 +1,1 @@
+"""Episode bags (rosbag2/MCAP) and dataset folders: writing, reading, caching."""

@@ -1,0 +1,334 @@
+"""`workbench pretrain`: PROPRA and the paper's baselines in one training loop.
+
+    method       anchor                              sampling                      extra term
+    propra       MLP(q_t, a_t .. a_{t+45})           4x weights + 25 % hard neg.   none
+    image        ResNet-18-GN image embedding at t   uniform                       none
+    image-pair   ResNet-18-GN image embedding at t   uniform                       tactile-proximity, cw = 1
+    none         -                                   -                             (random weights saved)
+
+Output folder: encoders.safetensors (best validation loss), config.json, normalizer.json,
+curve.json and curve.png; optionally a Rerun recording of losses and embeddings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file, save_file
+
+from .. import __version__
+from ..data.dataset import load_dataset
+from ..errors import WorkbenchError
+from .contrastive import BatchSampler, Objective, propra_weights
+from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig
+from .samples import MODALITIES, Normalizer, Samples, build_samples, split_episodes
+
+METHODS = ("propra", "image", "image-pair", "none")
+IMAGE_METHODS = ("image", "image-pair")
+CHANNELS = {"tactile": 3, "proximity": 6}
+
+
+@dataclass
+class PretrainConfig:
+    epochs: int = 1000
+    image_epochs: int | None = None       # epochs for the image-anchored methods (None: `epochs`)
+    batch: int = 512
+    lr: float = 1e-4
+    weight_decay: float = 1e-6
+    d_model: int = 128
+    layers: int = 4
+    heads: int = 4
+    ff: int = 512
+    embed: int = 512
+    history: int = 50                     # L
+    stride: int = 5                       # a pretraining sample every 5th control step
+    horizon: int = 10                     # H
+    action_stride: int = 5                # the chunk's actions are 5 control steps apart (1.67 s)
+    val_fraction: float = 0.04
+    temperature: float = 0.07
+    hard_fraction: float = 0.25
+    weight_factor: float = 4.0
+    image_size: int = 224
+    cameras: tuple[str, ...] = ("hand", "front")
+
+    def epochs_for(self, method: str) -> int:
+        return self.image_epochs if method in IMAGE_METHODS and self.image_epochs else self.epochs
+
+    def sensor_encoder(self, modality: str) -> SensorEncoderConfig:
+        return SensorEncoderConfig(CHANNELS[modality], self.d_model, self.layers, self.heads, self.ff, 0.0, self.embed)
+
+
+PRESETS = {
+    "paper": PretrainConfig(),
+    # Sized for a 2-core CPU: one task's pretraining in a few minutes (README lists the deviations).
+    "quick": PretrainConfig(epochs=40, image_epochs=8, batch=256, d_model=64, layers=2, ff=128, image_size=64),
+}
+
+
+def build_models(cfg: PretrainConfig, method: str, anchor_dim: int, seed: int) -> dict[str, torch.nn.Module]:
+    """Fresh encoders with seed-determined weights (the 'untrained encoder' reference uses the same)."""
+    torch.manual_seed(seed)
+    models: dict[str, torch.nn.Module] = {m: SensorEncoder(cfg.sensor_encoder(m)) for m in MODALITIES}
+    if method == "propra":
+        models["anchor"] = AnchorEncoder(anchor_dim, embed=cfg.embed)
+    elif method in IMAGE_METHODS:
+        models["image"] = ImageEncoder(cfg.embed)
+    return models
+
+
+def _state_dict(models: dict, objective: Objective) -> dict[str, torch.Tensor]:
+    out = {f"{name}.{k}": v.detach().clone().contiguous() for name, m in models.items() for k, v in m.state_dict().items()}
+    out["objective.log_tau"] = objective.log_tau.detach().clone().reshape(1)
+    return out
+
+
+class Batcher:
+    """Turns sample indices into model inputs (normalised arrays as tensors)."""
+
+    def __init__(self, samples: Samples, norm: Normalizer, method: str, cameras: tuple[str, ...]):
+        self.samples, self.method, self.cameras = samples, method, cameras
+        self.sensors = {m: norm(m, samples.sensors[m]) for m in MODALITIES}
+        self.anchor = norm("anchor", samples.anchor)
+
+    def __call__(self, idx: np.ndarray) -> dict:
+        batch = {m: torch.from_numpy(self.sensors[m][idx]) for m in MODALITIES}
+        if self.method == "propra":
+            batch["anchor"] = torch.from_numpy(self.anchor[idx])
+        elif self.method in IMAGE_METHODS:
+            batch["images"] = {c: torch.from_numpy(v) for c, v in self.samples.gather_images(idx, self.cameras).items()}
+        return batch
+
+
+def embed(models: dict, batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    sensors = {m: models[m](batch[m]) for m in MODALITIES}
+    if "anchor" in batch:
+        anchor = models["anchor"](batch["anchor"])
+    else:   # one image encoder shared by the cameras; the anchor is the mean of their embeddings
+        anchor = torch.stack([models["image"](im) for im in batch["images"].values()]).mean(0)
+    return anchor, sensors
+
+
+def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: int = 0,
+             image_weights: Path | None = None, rerun: bool = False, rerun_save: Path | None = None,
+             progress: bool = True, overrides: dict | None = None) -> dict:
+    if method not in METHODS:
+        raise WorkbenchError(f"--method {method!r} unknown; expected one of: {', '.join(METHODS)}")
+    if preset not in PRESETS:
+        raise WorkbenchError(f"--preset {preset!r} unknown; expected one of: {', '.join(PRESETS)}")
+    cfg = dataclasses.replace(PRESETS[preset], **(overrides or {}))
+    out = Path(out)
+    uses_images = method in IMAGE_METHODS
+    ds = load_dataset(data, images=uses_images, image_size=cfg.image_size if uses_images else None,
+                      expect_channels=CHANNELS)
+    if uses_images:
+        for ep in ds.episodes:
+            missing = [c for c in cfg.cameras if c not in ep.images]
+            if missing:
+                raise WorkbenchError(f"{data}/{ep.name}: no {missing[0]} camera images; method {method} needs "
+                                     f"{', '.join(cfg.cameras)}")
+    samples = build_samples(ds, cfg.history, cfg.stride, cfg.horizon, cfg.action_stride)
+    train_eps, val_eps = split_episodes(len(ds), cfg.val_fraction, seed)
+    train = np.flatnonzero(np.isin(samples.episode, train_eps))
+    val = np.flatnonzero(np.isin(samples.episode, val_eps))
+    norm = Normalizer.fit(samples, train)
+    batcher = Batcher(samples, norm, method, cfg.cameras)
+    models = build_models(cfg, method, samples.anchor.shape[1], seed)
+    objective = Objective(cfg.temperature, pair_weight=1.0 if method == "image-pair" else 0.0)
+    image_init = "none"
+    if uses_images:
+        image_init = "random initialisation (no --image-weights given)"
+        if image_weights is not None:
+            n = models["image"].backbone.load_pretrained(image_weights)
+            image_init = f"ImageNet weights from {image_weights} ({n} tensors)"
+    out.mkdir(parents=True, exist_ok=True)
+    meta = {
+        "method": method, "preset": preset, "seed": seed, "data": str(data), "software": f"workbench {__version__}",
+        "config": dataclasses.asdict(cfg), "anchor_dim": int(samples.anchor.shape[1]), "channels": CHANNELS,
+        "train_episodes": [samples.names[i] for i in train_eps], "val_episodes": [samples.names[i] for i in val_eps],
+        "samples": {"train": int(len(train)), "val": int(len(val))}, "image_encoder": image_init,
+    }
+
+    def save(state: dict, extra: dict) -> None:
+        save_file(state, str(out / "encoders.safetensors"))
+        (out / "normalizer.json").write_text(json.dumps(norm.to_json()))
+        (out / "config.json").write_text(json.dumps({**meta, **extra}, indent=1))
+
+    # Fixed validation batches; InfoNCE is measured at the training batch size where possible.
+    val_bs = min(cfg.batch, len(val))
+    val_batches = [val[k:k + val_bs] for k in range(0, len(val) - val_bs + 1, val_bs)]
+
+    def validate() -> float:
+        for m in models.values():
+            m.eval()
+        with torch.no_grad():
+            losses = [float(objective(*embed(models, batcher(idx)))[0]) for idx in val_batches]
+        for m in models.values():
+            m.train()
+        return float(np.mean(losses))
+
+    curve = [{"epoch": 0, "train_loss": None, "val_loss": validate(), "temperature": float(objective.tau)}]
+    summary = {"method": method, "initial_val_loss": curve[0]["val_loss"], "log_val_batch": float(np.log(val_bs)),
+               "image_encoder": image_init}
+    if method == "none":
+        save(_state_dict(models, objective), {"best_epoch": 0, "best_val_loss": curve[0]["val_loss"]})
+        _write_curve(out, curve)
+        return {**summary, "best_val_loss": curve[0]["val_loss"], "best_epoch": 0, "epochs": 0, "out": str(out)}
+
+    rng = np.random.default_rng(seed)
+    weights = None
+    if method == "propra":
+        tac, prox = samples.sensors["tactile"][train, -1], samples.sensors["proximity"][train, -1]
+        weights = propra_weights(tac, samples.resting["tactile"][train], prox, samples.episode[train],
+                                 cfg.weight_factor)
+    sampler = BatchSampler(samples.episode[train], samples.step[train], cfg.batch, rng, weights,
+                           cfg.hard_fraction if method == "propra" else 0.0)
+    params = [p for m in models.values() for p in m.parameters()] + list(objective.parameters())
+    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+    logger = _rerun_logger(rerun, rerun_save)
+    epochs = cfg.epochs_for(method)
+    best, best_epoch, interrupted = np.inf, 0, False
+    load_s = step_s = 0.0
+    from tqdm import tqdm
+    bar = tqdm(range(1, epochs + 1), desc=f"pretrain {method}", unit="epoch", disable=not progress, dynamic_ncols=True)
+    try:
+        for epoch in bar:
+            losses = []
+            for idx in sampler:
+                t0 = time.perf_counter()
+                batch = batcher(train[idx])
+                t1 = time.perf_counter()
+                loss, _ = objective(*embed(models, batch))
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                t2 = time.perf_counter()
+                load_s += t1 - t0
+                step_s += t2 - t0
+                losses.append(float(loss))
+            v = validate()
+            curve.append({"epoch": epoch, "train_loss": float(np.mean(losses)), "val_loss": v,
+                          "temperature": float(objective.tau)})
+            if v < best:
+                best, best_epoch = v, epoch
+                save(_state_dict(models, objective), {"best_epoch": best_epoch, "best_val_loss": best})
+            bar.set_postfix(train=f"{curve[-1]['train_loss']:.3f}", val=f"{v:.3f}", tau=f"{float(objective.tau):.3f}")
+            if logger is not None:
+                logger.set_time("epoch", sequence=epoch)
+                import rerun as rr
+                logger.log("pretrain/loss/train", rr.Scalars(curve[-1]["train_loss"]))
+                logger.log("pretrain/loss/val", rr.Scalars(v))
+                logger.log("pretrain/temperature", rr.Scalars(float(objective.tau)))
+    except KeyboardInterrupt:
+        interrupted = True           # the best checkpoint so far is on disk
+    finally:
+        bar.close()
+    _write_curve(out, curve)
+    meta_extra = {"best_epoch": best_epoch, "best_val_loss": best, "interrupted": interrupted,
+                  "load_share": load_s / max(step_s, 1e-9)}
+    (out / "config.json").write_text(json.dumps({**meta, **meta_extra}, indent=1))
+    if logger is not None:
+        _log_embeddings(logger, out, samples, val_eps, method)
+        logger.flush()
+    return {**summary, "best_val_loss": best, "best_epoch": best_epoch, "epochs": len(curve) - 1,
+            "interrupted": interrupted, "load_share": meta_extra["load_share"], "out": str(out)}
+
+
+def _write_curve(out: Path, curve: list[dict]) -> None:
+    (out / "curve.json").write_text(json.dumps(curve, indent=1))
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ep = [c["epoch"] for c in curve]
+    ax.plot(ep[1:], [c["train_loss"] for c in curve[1:]], label="train")
+    ax.plot(ep, [c["val_loss"] for c in curve], label="validation")
+    ax.set_xlabel("epoch")
+    ax.set_ylabel("InfoNCE")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "curve.png", dpi=100)
+    plt.close(fig)
+
+
+def _rerun_logger(spawn: bool, save: Path | None):
+    if not spawn and save is None:
+        return None
+    import rerun as rr
+    rec = rr.RecordingStream("workbench-pretrain")
+    if save is not None:
+        rec.save(str(save))
+    if spawn:
+        rec.spawn()
+    return rec
+
+
+# --- loading ---------------------------------------------------------------------------------
+
+@dataclass
+class Encoders:
+    """A pretraining run loaded back: its config, normaliser and the two sensor encoders."""
+    run: Path
+    meta: dict
+    config: PretrainConfig
+    normalizer: Normalizer
+    sensors: dict[str, SensorEncoder]
+
+    def encode(self, modality: str, histories: np.ndarray, batch: int = 1024) -> np.ndarray:
+        """[N, L, C] raw counts -> [N, embed] L2-normalised embeddings (eval mode, no grad)."""
+        enc = self.sensors[modality].eval()
+        x = self.normalizer(modality, histories)
+        out = []
+        with torch.no_grad():
+            for k in range(0, len(x), batch):
+                out.append(torch.nn.functional.normalize(enc(torch.from_numpy(x[k:k + batch])), dim=-1).numpy())
+        return np.concatenate(out) if out else np.zeros((0, self.config.embed), np.float32)
+
+    def untrained(self) -> "Encoders":
+        """The same architecture with the run's initial (seeded, random) weights."""
+        fresh = build_models(self.config, "none", self.meta["anchor_dim"], self.meta["seed"])
+        return Encoders(self.run, self.meta, self.config, self.normalizer, {m: fresh[m] for m in MODALITIES})
+
+
+def load_encoders(run: Path) -> Encoders:
+    run = Path(run)
+    for name in ("config.json", "normalizer.json", "encoders.safetensors"):
+        if not (run / name).is_file():
+            raise WorkbenchError(f"--encoders {run}: no {name} (expected the folder of a `workbench pretrain` run)")
+    meta = json.loads((run / "config.json").read_text())
+    fields = {f.name for f in dataclasses.fields(PretrainConfig)}
+    raw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in meta["config"].items() if k in fields}
+    cfg = PretrainConfig(**raw)
+    state = load_file(str(run / "encoders.safetensors"))
+    sensors = {}
+    for m in MODALITIES:
+        enc = SensorEncoder(cfg.sensor_encoder(m))
+        own = {k[len(m) + 1:]: v for k, v in state.items() if k.startswith(m + ".")}
+        try:
+            enc.load_state_dict(own)
+        except RuntimeError as e:
+            raise WorkbenchError(f"--encoders {run}: {m} encoder weights do not fit its config ({e})") from None
+        sensors[m] = enc
+    return Encoders(run, meta, cfg, Normalizer.from_json(json.loads((run / "normalizer.json").read_text())), sensors)
+
+
+def _log_embeddings(rec, out: Path, samples: Samples, val_eps: np.ndarray, method: str) -> None:
+    """Validation episodes' embeddings, projected to 2-D (PCA), along the episode timeline."""
+    import rerun as rr
+    enc = load_encoders(out)
+    for m in MODALITIES:
+        idx = np.flatnonzero(np.isin(samples.episode, val_eps))
+        emb = enc.encode(m, samples.sensors[m][idx])
+        centred = emb - emb.mean(0)
+        _, _, vt = np.linalg.svd(centred, full_matrices=False)
+        proj = centred @ vt[:2].T
+        for k, i in enumerate(idx):
+            rec.set_time("episode_index", sequence=int(samples.episode[i]))
+            rec.set_time("frame_index", sequence=int(samples.step[i]))
+            rec.log(f"embeddings/{m}/pca", rr.Scalars(proj[k]))

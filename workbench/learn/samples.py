@@ -1,0 +1,100 @@
+"""Pretraining samples from a dataset: sensor histories x^m_t, anchors h_t, images, and the split.
+
+    x^m_t = the latest L samples of modality m at control step t            [L, C_m]
+    h_t   = [q_t, a_t, a_{t+5}, ..., a_{t+5(H-1)}]   (past the end: the last action repeated)
+    samples are taken every `stride` control steps of every episode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..data.dataset import Dataset
+from ..errors import WorkbenchError
+
+MODALITIES = ("tactile", "proximity")
+
+
+@dataclass
+class Samples:
+    episode: np.ndarray                  # [N] index into `names`
+    step: np.ndarray                     # [N] control step
+    sensors: dict[str, np.ndarray]       # modality -> [N, L, C] float32 counts
+    anchor: np.ndarray                   # [N, P + H*A] float32
+    names: list[str]                     # episode names
+    images: list[dict[str, np.ndarray]]  # per episode: camera -> [T, H, W, 3] uint8 (may be empty)
+    resting: dict[str, np.ndarray]       # modality -> [N, C] the episode's resting values
+
+    def __len__(self) -> int:
+        return len(self.step)
+
+    def gather_images(self, idx: np.ndarray, cameras: tuple[str, ...]) -> dict[str, np.ndarray]:
+        return {cam: np.stack([self.images[self.episode[i]][cam][self.step[i]] for i in idx]) for cam in cameras}
+
+
+def anchor_vector(state: np.ndarray, action: np.ndarray, t: int, horizon: int, action_stride: int) -> np.ndarray:
+    """h_t for one step of one episode (state [T, P], action [T, A])."""
+    idx = np.minimum(t + action_stride * np.arange(horizon), len(action) - 1)
+    return np.concatenate([state[t], action[idx].reshape(-1)])
+
+
+def build_samples(ds: Dataset, history: int = 50, stride: int = 5, horizon: int = 10, action_stride: int = 5,
+                  modalities: tuple[str, ...] = MODALITIES) -> Samples:
+    ep_idx, steps, anchors = [], [], []
+    sensors = {m: [] for m in modalities}
+    resting = {m: [] for m in modalities}
+    for e, ep in enumerate(ds.episodes):
+        for m in modalities:
+            if m not in ep.sensors:
+                raise WorkbenchError(f"{ds.root}/{ep.name}: no {m} samples; pretraining needs {', '.join(modalities)}")
+        t_idx = np.arange(0, ep.length, stride)
+        ep_idx.append(np.full(len(t_idx), e))
+        steps.append(t_idx)
+        for m in modalities:
+            sensors[m].append(ep.history(m, history)[t_idx].astype(np.float32))
+            rest = ep.resting(m)
+            rest = ep.latest(m)[:10].mean(0) if rest is None else rest
+            resting[m].append(np.repeat(rest[None].astype(np.float32), len(t_idx), 0))
+        anchors.append(np.stack([anchor_vector(ep.state, ep.action, t, horizon, action_stride) for t in t_idx]))
+    return Samples(np.concatenate(ep_idx), np.concatenate(steps), {m: np.concatenate(v) for m, v in sensors.items()},
+                   np.concatenate(anchors).astype(np.float32), [ep.name for ep in ds.episodes],
+                   [ep.images for ep in ds.episodes], {m: np.concatenate(v) for m, v in resting.items()})
+
+
+def split_episodes(n: int, val_fraction: float, seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """Episode-level split: round(val_fraction * n) (at least 1) validation episodes."""
+    n_val = max(1, int(round(val_fraction * n)))
+    if n - n_val < 1:
+        raise WorkbenchError(f"{n} episode(s) are too few for a train/validation split; need at least {n_val + 1}")
+    order = np.random.default_rng(seed).permutation(n)
+    return np.sort(order[n_val:]), np.sort(order[:n_val])
+
+
+@dataclass
+class Normalizer:
+    """Channel-wise mean/std per sensor modality and per anchor dimension (training split only)."""
+    mean: dict[str, np.ndarray]
+    std: dict[str, np.ndarray]
+
+    @classmethod
+    def fit(cls, samples: Samples, train: np.ndarray) -> "Normalizer":
+        mean, std = {}, {}
+        for m, x in samples.sensors.items():
+            flat = x[train].reshape(-1, x.shape[-1])
+            mean[m], std[m] = flat.mean(0), np.maximum(flat.std(0), 1.0)          # counts: >= 1 AD
+        a = samples.anchor[train]
+        mean["anchor"], std["anchor"] = a.mean(0), np.maximum(a.std(0), 1e-3)
+        return cls(mean, std)
+
+    def __call__(self, key: str, x: np.ndarray) -> np.ndarray:
+        return ((x - self.mean[key]) / self.std[key]).astype(np.float32)
+
+    def to_json(self) -> dict:
+        return {"mean": {k: v.tolist() for k, v in self.mean.items()}, "std": {k: v.tolist() for k, v in self.std.items()}}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "Normalizer":
+        return cls({k: np.array(v, np.float32) for k, v in data["mean"].items()},
+                   {k: np.array(v, np.float32) for k, v in data["std"].items()})
