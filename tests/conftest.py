@@ -14,3 +14,13 @@ def world():
     w = World(WorldConfig(cameras={}))
     yield w
     w.close()
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory):
+    """Three scripted PickCup episodes with 16x16 images: real bags for the learning tests."""
+    from workbench.collect import CollectConfig, collect_scripted
+
+    out = tmp_path_factory.mktemp("tiny") / "pick_cup"
+    collect_scripted(CollectConfig(task="pick_cup", out=out, episodes=3, image_size=16))
+    return out

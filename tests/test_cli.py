@@ -28,7 +28,7 @@ def test_bench_sim_json_is_parseable():
                for r in rows)
 
 
-@pytest.mark.parametrize("verb", ["pretrain", "train", "eval", "analyze", "run"])
+@pytest.mark.parametrize("verb", ["train", "eval", "run"])
 def test_unbuilt_verbs_say_so_and_exit_2(verb, capsys):
     assert main([verb]) == 2
     assert capsys.readouterr().err.strip() == f"workbench {verb}: not built yet"

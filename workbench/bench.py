@@ -107,3 +107,71 @@ def bench_experts(episodes: int = 50, workers: int = 2, tasks: list[str] | None 
             "max_approach_tactile_deviation_ad": round(float(np.max(devs)), 1) if devs else None,
         })
     return summary
+
+
+def _pretrain_throughput(args: tuple[str, str, int, int]) -> dict:
+    """Training samples/s of one preset's model on synthetic samples with the real shapes, the
+    share of step time spent assembling batches, and the process' peak memory."""
+    import dataclasses
+    import resource
+
+    import torch
+
+    from .learn.contrastive import BatchSampler, Objective, propra_weights
+    from .learn.pretrain import PRESETS, Batcher, build_models, embed
+    from .learn.samples import Normalizer, Samples
+
+    preset, method, steps, seed = args
+    torch.set_num_threads(2)
+    cfg = PRESETS[preset]
+    rng = np.random.default_rng(seed)
+    n_ep, per_ep = 48, 80                         # ~ a 50-episode dataset, one sample every 5 steps
+    n = n_ep * per_ep
+    episode = np.repeat(np.arange(n_ep), per_ep)
+    step = np.tile(np.arange(0, 5 * per_ep, 5), n_ep)
+    size = cfg.image_size
+    images = [{c: rng.integers(0, 255, (5 * per_ep, size, size, 3), dtype=np.uint8) for c in cfg.cameras}
+              for _ in range(n_ep)] if method != "propra" else [{} for _ in range(n_ep)]
+    samples = Samples(episode, step, {"tactile": rng.normal(300, 50, (n, cfg.history, 3)).astype(np.float32),
+                                      "proximity": rng.normal(400, 300, (n, cfg.history, 6)).astype(np.float32)},
+                      rng.normal(size=(n, 78)).astype(np.float32), [f"e{k}" for k in range(n_ep)], images,
+                      {"tactile": np.full((n, 3), 300.0, np.float32), "proximity": np.full((n, 6), 200.0, np.float32)})
+    norm = Normalizer.fit(samples, np.arange(n))
+    batcher = Batcher(samples, norm, method, cfg.cameras)
+    models = build_models(cfg, method, 78, seed)
+    obj = Objective(cfg.temperature, 1.0 if method == "image-pair" else 0.0)
+    opt = torch.optim.AdamW([p for m in models.values() for p in m.parameters()] + list(obj.parameters()), lr=cfg.lr)
+    weights = propra_weights(samples.sensors["tactile"][:, -1], samples.resting["tactile"],
+                             samples.sensors["proximity"][:, -1], episode) if method == "propra" else None
+    sampler = BatchSampler(episode, step, cfg.batch, rng, weights, cfg.hard_fraction if method == "propra" else 0.0)
+    load = total = 0.0
+    for k in range(steps + 1):
+        t0 = time.perf_counter()
+        batch = batcher(sampler.sample())
+        t1 = time.perf_counter()
+        loss, _ = obj(*embed(models, batch))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        t2 = time.perf_counter()
+        if k:                                     # the first step warms up allocators
+            load += t1 - t0
+            total += t2 - t0
+    params = sum(p.numel() for m in models.values() for p in m.parameters())
+    return {"preset": preset, "method": method, "batch": sampler.batch, "parameters": params,
+            "samples_per_s": round(steps * sampler.batch / total, 1), "load_share": round(load / total, 4),
+            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+            "config": {k: v for k, v in dataclasses.asdict(cfg).items() if k in ("d_model", "layers", "ff", "image_size")}}
+
+
+def bench_pretrain(steps: int = 5) -> list[dict]:
+    """Each configuration in a fresh process, so peak memory is its own."""
+    import multiprocessing as mp
+
+    jobs = [("quick", "propra", steps, 0), ("paper", "propra", max(2, steps // 2), 0), ("quick", "image", 2, 0)]
+    ctx = mp.get_context("spawn")
+    out = []
+    for job in jobs:
+        with ctx.Pool(1) as pool:
+            out.append(pool.apply(_pretrain_throughput, (job,)))
+    return out

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .errors import WorkbenchError
 
-NOT_BUILT = ("pretrain", "analyze", "train", "eval", "run")
+NOT_BUILT = ("train", "eval", "run")
 
 
 def _print_table(rows: list[dict]) -> None:
@@ -63,22 +63,53 @@ def _cmd_replay(args) -> int:
     return 0
 
 
-def _cmd_bench(args) -> int:
-    from .bench import bench_experts, bench_sim
+def _cmd_pretrain(args) -> int:
+    from .learn.pretrain import pretrain
 
-    if args.what in ("pretrain", "policy"):
+    overrides = {"epochs": args.epochs, "image_epochs": args.epochs} if args.epochs else {}
+    s = pretrain(Path(args.data), args.method, Path(args.out), preset=args.preset, seed=args.seed,
+                 image_weights=Path(args.image_weights) if args.image_weights else None, rerun=args.rerun,
+                 rerun_save=Path(args.rerun_save) if args.rerun_save else None, overrides=overrides)
+    if s["epochs"]:
+        print(f"{s['out']}: {s['method']} pretrained {s['epochs']} epochs; validation InfoNCE "
+              f"{s['initial_val_loss']:.3f} at init (log batch = {s['log_val_batch']:.3f}) -> {s['best_val_loss']:.3f} "
+              f"best at epoch {s['best_epoch']}" + (" (interrupted)" if s.get("interrupted") else ""))
+    else:
+        print(f"{s['out']}: untrained encoders saved (method none)")
+    if "image_encoder" in s and s["image_encoder"] != "none":
+        print(f"image encoder: {s['image_encoder']}")
+    return 0
+
+
+def _cmd_analyze(args) -> int:
+    from .learn.probes import analyze, format_rows
+
+    result = analyze(Path(args.encoders), Path(args.data), Path(args.holdout) if args.holdout else None,
+                     Path(args.out))
+    print(format_rows(result))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from .bench import bench_experts, bench_pretrain, bench_sim
+
+    if args.what == "policy":
         return _not_built(f"bench {args.what}")
     results = []
     if args.what in ("sim", "all"):
         results += bench_sim(steps=args.steps)
     if args.what in ("experts", "all"):
         results += bench_experts(episodes=args.episodes, workers=args.workers)
+    if args.what in ("pretrain", "all"):
+        results += bench_pretrain()
     if args.json:
         print(json.dumps(results, indent=2))
     else:
         sims = [r for r in results if "steps_per_s" in r]
         experts = [r for r in results if "success_rate" in r]
-        for rows in (sims, experts):
+        learn = [{k: v for k, v in r.items() if k != "config"} for r in results if "samples_per_s" in r]
+        for rows in (sims, experts, learn):
             if rows:
                 _print_table(rows)
     return 0
@@ -120,14 +151,27 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("dir", help="dataset folder")
     replay.add_argument("--episode", type=int, help="episode index (default: all)")
     replay.add_argument("--rerun-save", metavar="FILE.rrd", help="write an .rrd file instead of spawning a viewer")
-    sub.add_parser("pretrain", help="pretrain fingertip sensor encoders (PROPRA or a baseline)")
+    pre = sub.add_parser("pretrain", help="pretrain fingertip sensor encoders (PROPRA or a baseline)")
+    pre.add_argument("--data", required=True, help="dataset folder")
+    pre.add_argument("--method", required=True, choices=["propra", "image", "image-pair", "none"])
+    pre.add_argument("--out", required=True, help="run folder to write")
+    pre.add_argument("--preset", choices=["quick", "paper"], default="quick")
+    pre.add_argument("--seed", type=int, default=0)
+    pre.add_argument("--epochs", type=int, help="override the preset's number of epochs")
+    pre.add_argument("--image-weights", help="ImageNet ResNet-18 weights (torchvision names; .safetensors or .pt)")
+    _add_rerun_flags(pre)
     sub.add_parser("train", help="train a diffusion policy")
     sub.add_parser("eval", help="evaluate a policy by rollouts")
-    sub.add_parser("analyze", help="representation probes: time to contact, retrieval, holdout")
+    ana = sub.add_parser("analyze", help="representation probes: time to contact, retrieval, holdout")
+    ana.add_argument("--encoders", required=True, help="a `workbench pretrain` run folder")
+    ana.add_argument("--data", required=True, help="demonstration dataset folder")
+    ana.add_argument("--holdout", help="recordings of policy execution, probed without refitting")
+    ana.add_argument("--out", required=True, help="JSON file to write")
     sub.add_parser("run", help="train and evaluate every condition for a task, print the paper's tables")
     bench = sub.add_parser("bench", help="speed benchmarks")
     bench.add_argument("what", choices=["sim", "experts", "pretrain", "policy", "all"],
-                       help="sim: control steps/s; experts: scripted-expert success and episode statistics")
+                       help="sim: control steps/s; experts: scripted-expert success and episode statistics; "
+                            "pretrain: training samples/s, loading share and peak memory")
     bench.add_argument("--json", action="store_true", help="print a JSON list instead of a table")
     bench.add_argument("--steps", type=int, default=300, help="sim: control steps per configuration (default 300)")
     bench.add_argument("--episodes", type=int, default=50, help="experts: seeds per task (default 50)")
@@ -137,7 +181,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "bench": _cmd_bench}
+    commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "pretrain": _cmd_pretrain,
+                "analyze": _cmd_analyze, "bench": _cmd_bench}
     try:
         if args.verb in NOT_BUILT:
             return _not_built(args.verb)

@@ -44,7 +44,7 @@ class Objective(nn.Module):
         if self.pair_weight:
             terms["tactile-proximity"] = info_nce(u["tactile"], u["proximity"], self.tau)
             loss = loss + self.pair_weight * terms["tactile-proximity"]
-        return loss, {k: float(v) for k, v in terms.items()}
+        return loss, {k: float(v.detach()) for k, v in terms.items()}
 
 
 def propra_weights(tactile: np.ndarray, tactile_rest: np.ndarray, proximity: np.ndarray, episode: np.ndarray,

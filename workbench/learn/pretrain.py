@@ -45,6 +45,7 @@ class PretrainConfig:
     layers: int = 4
     heads: int = 4
     ff: int = 512
+    dropout: float = 0.1                  # PyTorch's Transformer default; the paper does not say
     embed: int = 512
     history: int = 50                     # L
     stride: int = 5                       # a pretraining sample every 5th control step
@@ -61,7 +62,8 @@ class PretrainConfig:
         return self.image_epochs if method in IMAGE_METHODS and self.image_epochs else self.epochs
 
     def sensor_encoder(self, modality: str) -> SensorEncoderConfig:
-        return SensorEncoderConfig(CHANNELS[modality], self.d_model, self.layers, self.heads, self.ff, 0.0, self.embed)
+        return SensorEncoderConfig(CHANNELS[modality], self.d_model, self.layers, self.heads, self.ff, self.dropout,
+                                   self.embed)
 
 
 PRESETS = {
@@ -172,13 +174,12 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
             m.train()
         return float(np.mean(losses))
 
-    curve = [{"epoch": 0, "train_loss": None, "val_loss": validate(), "temperature": float(objective.tau)}]
+    if method == "none":          # untrained encoders for transfer: nothing to align against
+        save(_state_dict(models, objective), {"best_epoch": 0, "best_val_loss": None})
+        return {"method": method, "epochs": 0, "best_epoch": 0, "best_val_loss": None, "out": str(out)}
+    curve = [{"epoch": 0, "train_loss": None, "val_loss": validate(), "temperature": float(objective.tau.detach())}]
     summary = {"method": method, "initial_val_loss": curve[0]["val_loss"], "log_val_batch": float(np.log(val_bs)),
                "image_encoder": image_init}
-    if method == "none":
-        save(_state_dict(models, objective), {"best_epoch": 0, "best_val_loss": curve[0]["val_loss"]})
-        _write_curve(out, curve)
-        return {**summary, "best_val_loss": curve[0]["val_loss"], "best_epoch": 0, "epochs": 0, "out": str(out)}
 
     rng = np.random.default_rng(seed)
     weights = None
@@ -210,20 +211,20 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
                 t2 = time.perf_counter()
                 load_s += t1 - t0
                 step_s += t2 - t0
-                losses.append(float(loss))
+                losses.append(float(loss.detach()))
             v = validate()
             curve.append({"epoch": epoch, "train_loss": float(np.mean(losses)), "val_loss": v,
-                          "temperature": float(objective.tau)})
+                          "temperature": float(objective.tau.detach())})
             if v < best:
                 best, best_epoch = v, epoch
                 save(_state_dict(models, objective), {"best_epoch": best_epoch, "best_val_loss": best})
-            bar.set_postfix(train=f"{curve[-1]['train_loss']:.3f}", val=f"{v:.3f}", tau=f"{float(objective.tau):.3f}")
+            bar.set_postfix(train=f"{curve[-1]['train_loss']:.3f}", val=f"{v:.3f}", tau=f"{float(objective.tau.detach()):.3f}")
             if logger is not None:
                 logger.set_time("epoch", sequence=epoch)
                 import rerun as rr
                 logger.log("pretrain/loss/train", rr.Scalars(curve[-1]["train_loss"]))
                 logger.log("pretrain/loss/val", rr.Scalars(v))
-                logger.log("pretrain/temperature", rr.Scalars(float(objective.tau)))
+                logger.log("pretrain/temperature", rr.Scalars(float(objective.tau.detach())))
     except KeyboardInterrupt:
         interrupted = True           # the best checkpoint so far is on disk
     finally:

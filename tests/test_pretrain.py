@@ -1,0 +1,206 @@
+"""PROPRA pretraining, the baselines and the probes."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from workbench.cli import main
+from workbench.errors import WorkbenchError
+from workbench.learn.contrastive import BatchSampler, Objective, info_nce, propra_weights
+from workbench.learn.encoders import ResNet18GN, SensorEncoder, SensorEncoderConfig
+from workbench.learn.pretrain import load_encoders, pretrain
+from workbench.learn.probes import Ridge, cv_r2, r2
+from workbench.learn.samples import anchor_vector, split_episodes
+
+TINY = {"epochs": 2, "image_epochs": 1, "batch": 32, "d_model": 16, "layers": 1, "heads": 2, "ff": 32,
+        "embed": 32, "image_size": 16, "val_fraction": 0.34}
+
+
+def test_info_nce_matches_a_brute_force_reference():
+    torch.manual_seed(0)
+    a = torch.nn.functional.normalize(torch.randn(7, 5), dim=1)
+    b = torch.nn.functional.normalize(torch.randn(7, 5), dim=1)
+    tau = torch.tensor(0.07)
+    total = 0.0
+    for i in range(7):
+        sims_ab = [float(a[i] @ b[j]) / 0.07 for j in range(7)]
+        sims_ba = [float(a[j] @ b[i]) / 0.07 for j in range(7)]
+        total += -(sims_ab[i] - np.log(np.sum(np.exp(sims_ab)))) - (sims_ba[i] - np.log(np.sum(np.exp(sims_ba))))
+    assert float(info_nce(a, b, tau)) == pytest.approx(total / 14, rel=1e-5)
+    # Perfectly aligned, well separated pairs give a loss near zero; random ones near log(B).
+    eye = torch.eye(7)
+    assert float(info_nce(eye, eye, tau)) < 1e-3
+
+
+def test_temperature_is_learned():
+    obj = Objective(0.07)
+    assert float(obj.tau.detach()) == pytest.approx(0.07)
+    opt = torch.optim.SGD(obj.parameters(), lr=0.1)
+    a, b = torch.randn(16, 8), torch.randn(16, 8)
+    loss, _ = obj(a, {"tactile": b, "proximity": b.clone()})
+    loss.backward()
+    assert obj.log_tau.grad is not None and obj.log_tau.grad.abs() > 0
+    opt.step()
+    assert float(obj.tau.detach()) != pytest.approx(0.07)
+
+
+def _encoders():
+    torch.manual_seed(1)
+    cfg = lambda c: SensorEncoderConfig(c, 16, 1, 2, 32, 0.0, 16)   # noqa: E731
+    return SensorEncoder(cfg(3)), SensorEncoder(cfg(6))
+
+
+def test_no_gradient_crosses_modalities_without_the_direct_term():
+    tac_enc, prox_enc = _encoders()
+    x_t, x_p, anchor = torch.randn(8, 10, 3), torch.randn(8, 10, 6), torch.randn(8, 16)
+
+    def prox_grads(pair_weight, only_prox_term=False):
+        prox_enc.zero_grad()
+        tac_enc.zero_grad()
+        obj = Objective(0.07, pair_weight)
+        sensors = {"proximity": prox_enc(x_p)} if only_prox_term else {"tactile": tac_enc(x_t), "proximity": prox_enc(x_p)}
+        loss, _ = obj(anchor, sensors)
+        (loss * (1.0 if only_prox_term else 2.0)).backward()     # mean over 2 terms vs 1 term
+        return [p.grad.clone() for p in prox_enc.parameters()], [p.grad for p in tac_enc.parameters()]
+
+    g0, _ = prox_grads(0.0)
+    g_alone, tac_untouched = prox_grads(0.0, only_prox_term=True)
+    assert all(t is None or t.abs().max() == 0 for t in tac_untouched)
+    assert all(torch.allclose(a, b, atol=1e-6) for a, b in zip(g0, g_alone))   # cw = 0: own term only
+    g1, _ = prox_grads(1.0)
+    assert not all(torch.allclose(a, b, atol=1e-6) for a, b in zip(g1, g_alone))  # cw = 1: the pair term
+
+
+def test_propra_weights_follow_the_rule():
+    # Two episodes of 10 samples; proximity rises towards the end, tactile steps up at sample 6.
+    episode = np.repeat([0, 1], 10)
+    prox = np.tile(np.r_[np.full(7, 200.0), 1500, 2500, 3000], 2)[:, None].repeat(6, 1)
+    tac = np.tile(np.r_[np.full(6, 300.0), np.full(4, 2000.0)], 2)[:, None].repeat(3, 1)
+    tac[16:, :] = 300 + np.arange(4)[:, None] * 1000          # episode 1 rises stepwise
+    rest = np.full((20, 3), 300.0)
+    w = propra_weights(tac, rest, prox, episode, factor=4.0)
+    prox_mean = prox.mean(1)
+    near = prox_mean > np.percentile(prox_mean, 80)
+    amp = np.abs(tac - rest).max(1)
+    above = amp > np.percentile(amp, 75)
+    crossing = np.zeros(20, bool)
+    for i in range(1, 20):
+        crossing[i] = episode[i] == episode[i - 1] and above[i] != above[i - 1]
+    np.testing.assert_array_equal(w, np.where(near | crossing, 4.0, 1.0))
+    assert crossing.any() and near.any() and not crossing[10]          # no crossing across episodes
+    low = propra_weights(tac, rest, -prox, episode, proximity_near_is_low=True)
+    np.testing.assert_array_equal(low, w)                                 # the paper's polarity
+
+
+def test_sampler_draws_weighted_batches_with_a_quarter_hard_negatives():
+    rng = np.random.default_rng(0)
+    episode = np.repeat(np.arange(8), 50)
+    step = np.tile(np.arange(0, 250, 5), 8)
+    weights = np.where(step > 200, 4.0, 1.0)
+    sampler = BatchSampler(episode, step, 64, rng, weights, hard_fraction=0.25, window=10)
+    hi = 0
+    for _ in range(200):
+        idx = sampler.sample()
+        assert len(idx) == 64 and len(set(idx.tolist())) == 64
+        base, hard = idx[:48], idx[48:]
+        for j in hard:       # each hard negative: another episode, within 10 steps of a batch member
+            others = idx[(episode[idx] != episode[j])]
+            assert np.min(np.abs(step[others] - step[j])) <= 10
+        hi += np.mean(step[base] > 200)
+    expected = (9 * 4) / (9 * 4 + 41)              # per episode: 9 samples at weight 4, 41 at weight 1
+    assert hi / 200 == pytest.approx(expected, abs=0.05)
+
+
+def test_anchor_pads_with_the_last_action():
+    state = np.zeros((12, 8))
+    action = np.arange(12)[:, None] * np.ones((1, 7))
+    h = anchor_vector(state, action, t=5, horizon=3, action_stride=5)
+    assert h.shape == (8 + 21,) and h[8] == 5 and h[15] == 10 and h[22] == 11
+
+
+def test_split_needs_two_episodes():
+    train, val = split_episodes(50, 0.04, 0)
+    assert len(val) == 2 and len(train) == 48 and not set(train) & set(val)
+    with pytest.raises(WorkbenchError, match="1 episode\\(s\\) are too few"):
+        split_episodes(1, 0.04, 0)
+
+
+def test_ridge_and_r2():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(200, 3))
+    y = x @ np.array([1.0, -2.0, 0.5]) + 0.01 * rng.normal(size=200)
+    assert r2(y, Ridge().fit(x, y).predict(x)) > 0.99
+    groups = np.repeat(np.arange(10), 20)
+    assert cv_r2(x, y, groups) > 0.99
+    assert cv_r2(rng.normal(size=(200, 3)), y, groups) < 0.1
+
+
+def test_resnet_loads_torchvision_style_weights(tmp_path):
+    from safetensors.torch import save_file
+    src = ResNet18GN()
+    state = {k: v.clone() + 1.0 for k, v in src.state_dict().items()}
+    state["bn1.running_mean"] = torch.zeros(64)                    # BatchNorm extras are ignored
+    save_file(state, str(tmp_path / "r18.safetensors"))
+    dst = ResNet18GN()
+    assert dst.load_pretrained(tmp_path / "r18.safetensors") == len(src.state_dict())
+    assert torch.equal(dst.conv1.weight, state["conv1.weight"])
+    save_file({"fc.weight": torch.zeros(3)}, str(tmp_path / "bad.safetensors"))
+    with pytest.raises(WorkbenchError, match="only 0 of"):
+        ResNet18GN().load_pretrained(tmp_path / "bad.safetensors")
+
+
+@pytest.mark.parametrize("method", ["propra", "image-pair"])
+def test_tiny_pretrain_and_analyze_end_to_end(tiny_dataset, tmp_path, method, capsys):
+    summary = pretrain(tiny_dataset, method, tmp_path / "run", preset="quick", seed=0, progress=False,
+                       overrides=TINY)
+    assert summary["epochs"] == TINY["epochs" if method == "propra" else "image_epochs"]
+    assert np.isfinite(summary["best_val_loss"]) and summary["load_share"] < 0.5
+    for name in ("encoders.safetensors", "config.json", "normalizer.json", "curve.json", "curve.png"):
+        assert (tmp_path / "run" / name).is_file()
+    meta = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert meta["method"] == method and len(meta["val_episodes"]) == 1 and meta["anchor_dim"] == 78
+    enc = load_encoders(tmp_path / "run")
+    assert enc.encode("proximity", np.full((4, 50, 6), 200.0, np.float32)).shape == (4, 32)
+    out = tmp_path / "analysis.json"
+    assert main(["analyze", "--encoders", str(tmp_path / "run"), "--data", str(tiny_dataset), "--out", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert set(result["ttc_r2"]) == {"proximity_embedding", "tactile_embedding", "raw_proximity", "untrained_encoder"}
+    assert result["retrieval"]["queries"] > 0 and result["retrieval"]["episodes"] == meta["val_episodes"]
+    assert "Table III" in capsys.readouterr().out
+
+
+def test_none_saves_untrained_encoders_equal_to_the_untrained_reference(tiny_dataset, tmp_path):
+    pretrain(tiny_dataset, "none", tmp_path / "none", progress=False, overrides=TINY)
+    enc = load_encoders(tmp_path / "none")
+    ref = enc.untrained()
+    x = np.random.default_rng(0).normal(300, 50, (3, 50, 3)).astype(np.float32)
+    np.testing.assert_allclose(enc.encode("tactile", x), ref.encode("tactile", x), atol=1e-6)
+
+
+def test_pretrain_bad_input(tiny_dataset, tmp_path, capsys):
+    with pytest.raises(WorkbenchError, match="--method 'clip' unknown; expected one of: propra, image, image-pair, none"):
+        pretrain(tiny_dataset, "clip", tmp_path / "x")
+    with pytest.raises(SystemExit):
+        main(["pretrain", "--data", str(tiny_dataset), "--method", "clip", "--out", str(tmp_path / "x")])
+    assert "invalid choice: 'clip'" in capsys.readouterr().err
+    single = tmp_path / "single"
+    single.mkdir()
+    import shutil
+    shutil.copytree(tiny_dataset / "episode_0000", single / "episode_0000")
+    assert main(["pretrain", "--data", str(single), "--method", "propra", "--out", str(tmp_path / "y")]) == 2
+    assert "1 episode(s) are too few for a train/validation split" in capsys.readouterr().err
+    assert main(["analyze", "--encoders", str(tmp_path / "nothing"), "--data", str(tiny_dataset),
+                 "--out", str(tmp_path / "a.json")]) == 2
+    assert "no config.json" in capsys.readouterr().err
+
+
+def test_dataset_without_sensor_topics_or_with_wrong_channels(tmp_path, capsys):
+    from test_data import _bag_without
+    bag = _bag_without(tmp_path / "a", drop="/fingertip/proximity")
+    assert main(["pretrain", "--data", str(bag.parent), "--method", "propra", "--out", str(tmp_path / "r")]) == 2
+    assert "missing topic /fingertip/proximity" in capsys.readouterr().err
+    bag = _bag_without(tmp_path / "b", channels=5)
+    assert main(["pretrain", "--data", str(bag.parent), "--method", "propra", "--out", str(tmp_path / "r")]) == 2
+    assert "proximity has 5 channels, expected 6" in capsys.readouterr().err

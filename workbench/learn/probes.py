@@ -1,0 +1,182 @@
+"""`workbench analyze`: what the frozen sensor embeddings know (paper V-D, VI).
+
+- Time to contact: over the approach interval (the 60 control steps before t_c), ridge regression
+  from an embedding to the remaining time (t_c - t) / 30 s, cross-validated by episode (5 folds),
+  R² of the pooled out-of-fold predictions. References: the raw proximity values at t (6 counts)
+  and the untrained encoder (the run's seeded initial weights); also the tactile embedding.
+- Cross-sensor retrieval: during contact in held-out episodes, for each tactile embedding, is the
+  most similar proximity embedding the one of the same step? Recall@1 divided by chance (1/N).
+- Holdout: a regressor fitted on the demonstrations, applied without refitting to other
+  recordings (policy executions) after aligning each episode's initial resting proximity to the
+  demonstrations' (zero-point drift); the refit R² on those recordings is reported beside it.
+
+Features are standardised with the fitting data's statistics; the ridge penalty is fixed (1.0).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..data.dataset import Dataset, load_dataset
+from ..errors import WorkbenchError
+from ..phases import APPROACH_STEPS, CONTACT
+from .pretrain import CHANNELS, Encoders, load_encoders
+
+RIDGE_ALPHA = 1.0
+
+
+@dataclass
+class Approach:
+    """Approach-interval samples of a dataset: proximity/tactile histories, raw values, TTC."""
+    proximity: np.ndarray        # [N, L, 6]
+    tactile: np.ndarray          # [N, L, 3]
+    raw: np.ndarray              # [N, 6] proximity counts at t
+    ttc: np.ndarray              # [N] seconds to contact
+    episode: np.ndarray          # [N]
+
+
+def approach_samples(ds: Dataset, history: int, offsets: list[np.ndarray] | None = None) -> Approach:
+    prox, tac, raw, ttc, ep_idx = [], [], [], [], []
+    for e, ep in enumerate(ds.episodes):
+        tc = ep.contact_onset
+        if tc is None or tc < 2:
+            continue
+        steps = np.arange(max(0, tc - APPROACH_STEPS), tc)
+        hp = ep.history("proximity", history)[steps].astype(np.float32)
+        if offsets is not None:
+            hp = hp + offsets[e]
+        prox.append(hp)
+        tac.append(ep.history("tactile", history)[steps].astype(np.float32))
+        raw.append(hp[:, -1])
+        ttc.append((tc - steps) / ep.record.get("rates", {}).get("control_hz", 30))
+        ep_idx.append(np.full(len(steps), e))
+    if not prox:
+        raise WorkbenchError(f"{ds.root}: no episode has a contact onset; nothing to probe")
+    return Approach(np.concatenate(prox), np.concatenate(tac), np.concatenate(raw), np.concatenate(ttc),
+                    np.concatenate(ep_idx))
+
+
+class Ridge:
+    def __init__(self, alpha: float = RIDGE_ALPHA):
+        self.alpha = alpha
+
+    def fit(self, x: np.ndarray, y: np.ndarray) -> "Ridge":
+        self.mu, self.sd = x.mean(0), x.std(0) + 1e-8
+        z = (x - self.mu) / self.sd
+        self.y0 = y.mean()
+        self.w = np.linalg.solve(z.T @ z + self.alpha * np.eye(z.shape[1]), z.T @ (y - self.y0))
+        return self
+
+    def predict(self, x: np.ndarray) -> np.ndarray:
+        return ((x - self.mu) / self.sd) @ self.w + self.y0
+
+
+def r2(y: np.ndarray, pred: np.ndarray) -> float:
+    return float(1.0 - np.sum((y - pred) ** 2) / max(np.sum((y - y.mean()) ** 2), 1e-12))
+
+
+def cv_r2(x: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int = 5, seed: int = 0) -> float:
+    """R² of out-of-fold predictions, folds made of whole episodes."""
+    uniq = np.random.default_rng(seed).permutation(np.unique(groups))
+    k = min(folds, len(uniq))
+    if k < 2:
+        raise WorkbenchError("time-to-contact probe needs at least 2 episodes with a contact onset")
+    pred = np.zeros_like(y)
+    for f in range(k):
+        test = np.isin(groups, uniq[f::k])
+        pred[test] = Ridge().fit(x[~test], y[~test]).predict(x[test])
+    return r2(y, pred)
+
+
+def retrieval(enc: Encoders, ds: Dataset, episodes: list[int], history: int) -> dict:
+    """Recall@1 of the same-step proximity embedding from the tactile one, during contact."""
+    tac, prox = [], []
+    for e in episodes:
+        ep = ds.episodes[e]
+        steps = np.flatnonzero(ep.phases == CONTACT)
+        tac.append(ep.history("tactile", history)[steps].astype(np.float32))
+        prox.append(ep.history("proximity", history)[steps].astype(np.float32))
+    tac, prox = np.concatenate(tac), np.concatenate(prox)
+    n = len(tac)
+    if n < 2:
+        return {"recall_at_1": None, "chance": None, "ratio": None, "queries": n}
+    sim = enc.encode("tactile", tac) @ enc.encode("proximity", prox).T
+    recall = float(np.mean(np.argmax(sim, 1) == np.arange(n)))
+    return {"recall_at_1": recall, "chance": 1.0 / n, "ratio": recall * n, "queries": n}
+
+
+def _initial_proximity(ds: Dataset) -> np.ndarray:
+    return np.stack([ep.latest("proximity")[0].astype(np.float32) for ep in ds.episodes])
+
+
+def analyze(encoders: Path, data: Path, holdout: Path | None = None, out: Path | None = None) -> dict:
+    enc = load_encoders(encoders)
+    untrained = enc.untrained()
+    L = enc.config.history
+    ds = load_dataset(data, images=False, expect_channels=CHANNELS)
+    app = approach_samples(ds, L)
+    feats = {
+        "embedding": enc.encode("proximity", app.proximity),
+        "tactile_embedding": enc.encode("tactile", app.tactile),
+        "raw": app.raw,
+        "untrained": untrained.encode("proximity", app.proximity),
+    }
+    ttc = {name: cv_r2(x, app.ttc, app.episode) for name, x in feats.items()}
+    # Held-out episodes: the run's validation episodes if this is its data, else all of them.
+    names = [ep.name for ep in ds.episodes]
+    held = [names.index(n) for n in enc.meta.get("val_episodes", []) if n in names]
+    same_data = Path(enc.meta.get("data", "")).resolve() == Path(data).resolve()
+    held = held if (same_data and held) else list(range(len(ds.episodes)))
+    result = {
+        "task": ds.episodes[0].record.get("task"), "method": enc.meta["method"], "encoders": str(encoders),
+        "data": str(data), "episodes": len(ds.episodes), "approach_samples": int(len(app.ttc)),
+        "ttc_r2": {"proximity_embedding": ttc["embedding"], "tactile_embedding": ttc["tactile_embedding"],
+                   "raw_proximity": ttc["raw"], "untrained_encoder": ttc["untrained"]},
+        "retrieval": {"episodes": [names[i] for i in held], **retrieval(enc, ds, held, L),
+                      "untrained": retrieval(untrained, ds, held, L)},
+    }
+    if holdout is not None:
+        result["holdout"] = _holdout(enc, ds, app, feats["embedding"], Path(holdout), L)
+    if out is not None:
+        Path(out).parent.mkdir(parents=True, exist_ok=True)
+        Path(out).write_text(json.dumps(result, indent=1))
+    return result
+
+
+def _holdout(enc: Encoders, demos: Dataset, demo_app: Approach, demo_emb: np.ndarray, holdout: Path, L: int) -> dict:
+    hds = load_dataset(holdout, images=False, expect_channels=CHANNELS)
+    # Zero-point drift: shift each holdout episode so its initial resting proximity matches the demos'.
+    target = _initial_proximity(demos).mean(0)
+    offsets = list(target[None] - _initial_proximity(hds))
+    app = approach_samples(hds, L, offsets)
+    emb = enc.encode("proximity", app.proximity)
+    fitted = Ridge().fit(demo_emb, demo_app.ttc)
+    return {"data": str(holdout), "episodes": len(hds.episodes), "approach_samples": int(len(app.ttc)),
+            "r2_without_refit": r2(app.ttc, fitted.predict(emb)),
+            "r2_refit": cv_r2(emb, app.ttc, app.episode)}
+
+
+def format_rows(result: dict) -> str:
+    """Table III row (TTC R²) and the retrieval figure's value for one run."""
+    t, r = result["ttc_r2"], result["retrieval"]
+    fmt = lambda v: "   -  " if v is None else f"{v:6.3f}"   # noqa: E731
+    lines = [
+        "Time to contact before contact, R² (Table III)",
+        f"{'task':12s} {'method':11s} {'proximity':>9s} {'tactile':>8s} {'untrained':>9s} {'raw':>7s}",
+        f"{str(result['task']):12s} {result['method']:11s} {fmt(t['proximity_embedding']):>9s} "
+        f"{fmt(t['tactile_embedding']):>8s} {fmt(t['untrained_encoder']):>9s} {fmt(t['raw_proximity']):>7s}",
+        "",
+        "Cross-sensor retrieval during contact, Recall@1 / chance (retrieval figure)",
+        f"{'method':11s} {'ratio':>7s} {'untrained':>9s} {'queries':>8s}",
+        f"{result['method']:11s} {fmt(r['ratio']):>7s} {fmt(r['untrained']['ratio']):>9s} {r['queries']:8d}",
+    ]
+    if "holdout" in result:
+        h = result["holdout"]
+        lines += ["", "Holdout (policy executions), TTC R²",
+                  f"without refit {fmt(h['r2_without_refit'])}   refit {fmt(h['r2_refit'])}   "
+                  f"({h['episodes']} episodes)"]
+    return "\n".join(lines)
