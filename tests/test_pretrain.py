@@ -120,6 +120,17 @@ def test_anchor_pads_with_the_last_action():
     assert h.shape == (8 + 21,) and h[8] == 5 and h[15] == 10 and h[22] == 11
 
 
+def test_zero_point_removes_the_per_episode_resting_offset(tiny_dataset):
+    from workbench.data.dataset import load_dataset
+    from workbench.learn.samples import sensor_histories
+    eps = load_dataset(tiny_dataset, images=False).episodes
+    for m in ("tactile", "proximity"):
+        raw = [sensor_histories(ep, m, 50, relative=False)[:30].mean((0, 1)) for ep in eps]
+        rel = [sensor_histories(ep, m, 50)[:30] for ep in eps]
+        assert max(np.abs(raw[0] - raw[1]).max(), np.abs(raw[0] - raw[2]).max()) > 3    # offsets differ...
+        assert all(np.abs(r.mean((0, 1))).max() < 4 for r in rel)      # ...and are gone (10-sample mean of noise)
+
+
 def test_split_needs_two_episodes():
     train, val = split_episodes(50, 0.04, 0)
     assert len(val) == 2 and len(train) == 48 and not set(train) & set(val)
@@ -164,8 +175,10 @@ def test_tiny_pretrain_and_analyze_end_to_end(tiny_dataset, tmp_path, method, ca
     enc = load_encoders(tmp_path / "run")
     assert enc.encode("proximity", np.full((4, 50, 6), 200.0, np.float32)).shape == (4, 32)
     out = tmp_path / "analysis.json"
-    assert main(["analyze", "--encoders", str(tmp_path / "run"), "--data", str(tiny_dataset), "--out", str(out)]) == 0
+    assert main(["analyze", "--encoders", str(tmp_path / "run"), "--data", str(tiny_dataset),
+                 "--holdout", str(tiny_dataset), "--out", str(out)]) == 0
     result = json.loads(out.read_text())
+    assert set(result["holdout"]) >= {"r2_without_refit", "r2_refit"}
     assert set(result["ttc_r2"]) == {"proximity_embedding", "tactile_embedding", "raw_proximity", "untrained_encoder"}
     assert result["retrieval"]["queries"] > 0 and result["retrieval"]["episodes"] == meta["val_episodes"]
     assert "Table III" in capsys.readouterr().out

@@ -23,11 +23,11 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from .. import __version__
-from ..data.dataset import load_dataset
+from ..data.dataset import Episode, load_dataset
 from ..errors import WorkbenchError
 from .contrastive import BatchSampler, Objective, propra_weights
 from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig
-from .samples import MODALITIES, Normalizer, Samples, build_samples, split_episodes
+from .samples import MODALITIES, Normalizer, Samples, build_samples, sensor_histories, split_episodes
 
 METHODS = ("propra", "image", "image-pair", "none")
 IMAGE_METHODS = ("image", "image-pair")
@@ -48,6 +48,7 @@ class PretrainConfig:
     dropout: float = 0.1                  # PyTorch's Transformer default; the paper does not say
     embed: int = 512
     history: int = 50                     # L
+    relative: bool = True                 # sensor counts relative to each episode's zero point
     stride: int = 5                       # a pretraining sample every 5th control step
     horizon: int = 10                     # H
     action_stride: int = 5                # the chunk's actions are 5 control steps apart (1.67 s)
@@ -69,7 +70,7 @@ class PretrainConfig:
 PRESETS = {
     "paper": PretrainConfig(),
     # Sized for a 2-core CPU: one task's pretraining in a few minutes (README lists the deviations).
-    "quick": PretrainConfig(epochs=40, image_epochs=8, batch=256, d_model=64, layers=2, ff=128, image_size=64),
+    "quick": PretrainConfig(epochs=20, image_epochs=8, batch=256, d_model=64, layers=2, ff=128, image_size=64),
 }
 
 
@@ -134,7 +135,7 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
             if missing:
                 raise WorkbenchError(f"{data}/{ep.name}: no {missing[0]} camera images; method {method} needs "
                                      f"{', '.join(cfg.cameras)}")
-    samples = build_samples(ds, cfg.history, cfg.stride, cfg.horizon, cfg.action_stride)
+    samples = build_samples(ds, cfg.history, cfg.stride, cfg.horizon, cfg.action_stride, cfg.relative)
     train_eps, val_eps = split_episodes(len(ds), cfg.val_fraction, seed)
     train = np.flatnonzero(np.isin(samples.episode, train_eps))
     val = np.flatnonzero(np.isin(samples.episode, val_eps))
@@ -281,8 +282,12 @@ class Encoders:
     normalizer: Normalizer
     sensors: dict[str, SensorEncoder]
 
+    def histories(self, ep: Episode, modality: str) -> np.ndarray:
+        """[T, L, C] this run's encoder input for every step of an episode."""
+        return sensor_histories(ep, modality, self.config.history, self.config.relative)
+
     def encode(self, modality: str, histories: np.ndarray, batch: int = 1024) -> np.ndarray:
-        """[N, L, C] raw counts -> [N, embed] L2-normalised embeddings (eval mode, no grad)."""
+        """[N, L, C] histories (as `histories` gives them) -> [N, embed] L2-normalised embeddings."""
         enc = self.sensors[modality].eval()
         x = self.normalizer(modality, histories)
         out = []

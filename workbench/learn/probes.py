@@ -2,13 +2,15 @@
 
 - Time to contact: over the approach interval (the 60 control steps before t_c), ridge regression
   from an embedding to the remaining time (t_c - t) / 30 s, cross-validated by episode (5 folds),
-  R² of the pooled out-of-fold predictions. References: the raw proximity values at t (6 counts)
+  R² of the pooled out-of-fold predictions. References: the raw proximity values at t (6 counts,
+  relative to the zero point as the encoders' input is)
   and the untrained encoder (the run's seeded initial weights); also the tactile embedding.
 - Cross-sensor retrieval: during contact in held-out episodes, for each tactile embedding, is the
   most similar proximity embedding the one of the same step? Recall@1 divided by chance (1/N).
 - Holdout: a regressor fitted on the demonstrations, applied without refitting to other
-  recordings (policy executions) after aligning each episode's initial resting proximity to the
-  demonstrations' (zero-point drift); the refit R² on those recordings is reported beside it.
+  recordings (policy executions); every episode's counts are relative to its own zero point
+  (`samples.sensor_histories`), which aligns their initial resting proximity to the
+  demonstrations'. The refit R² on those recordings is reported beside it.
 
 Features are standardised with the fitting data's statistics; the ridge penalty is fixed (1.0).
 """
@@ -31,33 +33,29 @@ RIDGE_ALPHA = 1.0
 
 @dataclass
 class Approach:
-    """Approach-interval samples of a dataset: proximity/tactile histories, raw values, TTC."""
-    proximity: np.ndarray        # [N, L, 6]
+    """Approach-interval samples of a dataset: encoder inputs, raw proximity, time to contact."""
+    proximity: np.ndarray        # [N, L, 6] the run's encoder input (relative to the zero point)
     tactile: np.ndarray          # [N, L, 3]
-    raw: np.ndarray              # [N, 6] proximity counts at t
+    raw: np.ndarray              # [N, 6] proximity at t, in the same units
     ttc: np.ndarray              # [N] seconds to contact
     episode: np.ndarray          # [N]
 
 
-def approach_samples(ds: Dataset, history: int, offsets: list[np.ndarray] | None = None) -> Approach:
-    prox, tac, raw, ttc, ep_idx = [], [], [], [], []
+def approach_samples(enc: Encoders, ds: Dataset) -> Approach:
+    prox, tac, ttc, ep_idx = [], [], [], []
     for e, ep in enumerate(ds.episodes):
         tc = ep.contact_onset
         if tc is None or tc < 2:
             continue
         steps = np.arange(max(0, tc - APPROACH_STEPS), tc)
-        hp = ep.history("proximity", history)[steps].astype(np.float32)
-        if offsets is not None:
-            hp = hp + offsets[e]
-        prox.append(hp)
-        tac.append(ep.history("tactile", history)[steps].astype(np.float32))
-        raw.append(hp[:, -1])
+        prox.append(enc.histories(ep, "proximity")[steps])
+        tac.append(enc.histories(ep, "tactile")[steps])
         ttc.append((tc - steps) / ep.record.get("rates", {}).get("control_hz", 30))
         ep_idx.append(np.full(len(steps), e))
     if not prox:
         raise WorkbenchError(f"{ds.root}: no episode has a contact onset; nothing to probe")
-    return Approach(np.concatenate(prox), np.concatenate(tac), np.concatenate(raw), np.concatenate(ttc),
-                    np.concatenate(ep_idx))
+    prox = np.concatenate(prox)
+    return Approach(prox, np.concatenate(tac), prox[:, -1], np.concatenate(ttc), np.concatenate(ep_idx))
 
 
 class Ridge:
@@ -92,14 +90,14 @@ def cv_r2(x: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int = 5, seed
     return r2(y, pred)
 
 
-def retrieval(enc: Encoders, ds: Dataset, episodes: list[int], history: int) -> dict:
+def retrieval(enc: Encoders, ds: Dataset, episodes: list[int]) -> dict:
     """Recall@1 of the same-step proximity embedding from the tactile one, during contact."""
     tac, prox = [], []
     for e in episodes:
         ep = ds.episodes[e]
         steps = np.flatnonzero(ep.phases == CONTACT)
-        tac.append(ep.history("tactile", history)[steps].astype(np.float32))
-        prox.append(ep.history("proximity", history)[steps].astype(np.float32))
+        tac.append(enc.histories(ep, "tactile")[steps])
+        prox.append(enc.histories(ep, "proximity")[steps])
     tac, prox = np.concatenate(tac), np.concatenate(prox)
     n = len(tac)
     if n < 2:
@@ -109,16 +107,11 @@ def retrieval(enc: Encoders, ds: Dataset, episodes: list[int], history: int) -> 
     return {"recall_at_1": recall, "chance": 1.0 / n, "ratio": recall * n, "queries": n}
 
 
-def _initial_proximity(ds: Dataset) -> np.ndarray:
-    return np.stack([ep.latest("proximity")[0].astype(np.float32) for ep in ds.episodes])
-
-
 def analyze(encoders: Path, data: Path, holdout: Path | None = None, out: Path | None = None) -> dict:
     enc = load_encoders(encoders)
     untrained = enc.untrained()
-    L = enc.config.history
     ds = load_dataset(data, images=False, expect_channels=CHANNELS)
-    app = approach_samples(ds, L)
+    app = approach_samples(enc, ds)
     feats = {
         "embedding": enc.encode("proximity", app.proximity),
         "tactile_embedding": enc.encode("tactile", app.tactile),
@@ -136,23 +129,22 @@ def analyze(encoders: Path, data: Path, holdout: Path | None = None, out: Path |
         "data": str(data), "episodes": len(ds.episodes), "approach_samples": int(len(app.ttc)),
         "ttc_r2": {"proximity_embedding": ttc["embedding"], "tactile_embedding": ttc["tactile_embedding"],
                    "raw_proximity": ttc["raw"], "untrained_encoder": ttc["untrained"]},
-        "retrieval": {"episodes": [names[i] for i in held], **retrieval(enc, ds, held, L),
-                      "untrained": retrieval(untrained, ds, held, L)},
+        "retrieval": {"episodes": [names[i] for i in held], **retrieval(enc, ds, held),
+                      "untrained": retrieval(untrained, ds, held)},
     }
     if holdout is not None:
-        result["holdout"] = _holdout(enc, ds, app, feats["embedding"], Path(holdout), L)
+        result["holdout"] = _holdout(enc, app, feats["embedding"], Path(holdout))
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         Path(out).write_text(json.dumps(result, indent=1))
     return result
 
 
-def _holdout(enc: Encoders, demos: Dataset, demo_app: Approach, demo_emb: np.ndarray, holdout: Path, L: int) -> dict:
+def _holdout(enc: Encoders, demo_app: Approach, demo_emb: np.ndarray, holdout: Path) -> dict:
     hds = load_dataset(holdout, images=False, expect_channels=CHANNELS)
-    # Zero-point drift: shift each holdout episode so its initial resting proximity matches the demos'.
-    target = _initial_proximity(demos).mean(0)
-    offsets = list(target[None] - _initial_proximity(hds))
-    app = approach_samples(hds, L, offsets)
+    if not enc.config.relative:
+        raise WorkbenchError(f"--holdout needs encoders trained on zero-pointed counts; {enc.run} was not")
+    app = approach_samples(enc, hds)
     emb = enc.encode("proximity", app.proximity)
     fitted = Ridge().fit(demo_emb, demo_app.ttc)
     return {"data": str(holdout), "episodes": len(hds.episodes), "approach_samples": int(len(app.ttc)),

@@ -1,6 +1,7 @@
 """Pretraining samples from a dataset: sensor histories x^m_t, anchors h_t, images, and the split.
 
-    x^m_t = the latest L samples of modality m at control step t            [L, C_m]
+    x^m_t = the latest L samples of modality m at control step t, relative    [L, C_m]
+            to the episode's zero point (see `sensor_histories`)
     h_t   = [q_t, a_t, a_{t+5}, ..., a_{t+5(H-1)}]   (past the end: the last action repeated)
     samples are taken every `stride` control steps of every episode.
 """
@@ -11,10 +12,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..data.dataset import Dataset
+from ..data.dataset import Dataset, Episode
 from ..errors import WorkbenchError
 
 MODALITIES = ("tactile", "proximity")
+ZERO_POINT_SAMPLES = 10      # 0.1 s at 100 Hz; every episode starts with the fingers far from anything
+
+
+def zero_point(ep: Episode, modality: str) -> np.ndarray:
+    """[C] the episode's measured resting counts: the mean of its first 10 samples."""
+    return ep.sensors[modality][1][:ZERO_POINT_SAMPLES].mean(0).astype(np.float32)
+
+
+def sensor_histories(ep: Episode, modality: str, history: int, relative: bool = True) -> np.ndarray:
+    """[T, L, C] float32 encoder input for every control step of an episode.
+
+    With `relative`, counts are taken relative to the episode's zero point. Resting counts drift
+    from episode to episode (the simulated sensors draw a per-episode offset, as real ones drift
+    between sessions); measured at the start of each episode, as a real system would, the zero
+    point removes that drift, so an encoder cannot tell episodes apart by their offsets. It is the
+    paper's alignment of initial resting proximity, applied to every episode.
+    """
+    h = ep.history(modality, history).astype(np.float32)
+    return h - zero_point(ep, modality) if relative else h
 
 
 @dataclass
@@ -25,7 +45,7 @@ class Samples:
     anchor: np.ndarray                   # [N, P + H*A] float32
     names: list[str]                     # episode names
     images: list[dict[str, np.ndarray]]  # per episode: camera -> [T, H, W, 3] uint8 (may be empty)
-    resting: dict[str, np.ndarray]       # modality -> [N, C] the episode's resting values
+    resting: dict[str, np.ndarray]       # modality -> [N, C] the episode's resting values, in the units of `sensors`
 
     def __len__(self) -> int:
         return len(self.step)
@@ -41,7 +61,7 @@ def anchor_vector(state: np.ndarray, action: np.ndarray, t: int, horizon: int, a
 
 
 def build_samples(ds: Dataset, history: int = 50, stride: int = 5, horizon: int = 10, action_stride: int = 5,
-                  modalities: tuple[str, ...] = MODALITIES) -> Samples:
+                  relative: bool = True, modalities: tuple[str, ...] = MODALITIES) -> Samples:
     ep_idx, steps, anchors = [], [], []
     sensors = {m: [] for m in modalities}
     resting = {m: [] for m in modalities}
@@ -53,10 +73,11 @@ def build_samples(ds: Dataset, history: int = 50, stride: int = 5, horizon: int 
         ep_idx.append(np.full(len(t_idx), e))
         steps.append(t_idx)
         for m in modalities:
-            sensors[m].append(ep.history(m, history)[t_idx].astype(np.float32))
+            sensors[m].append(sensor_histories(ep, m, history, relative)[t_idx])
             rest = ep.resting(m)
-            rest = ep.latest(m)[:10].mean(0) if rest is None else rest
-            resting[m].append(np.repeat(rest[None].astype(np.float32), len(t_idx), 0))
+            rest = zero_point(ep, m) if rest is None else rest.astype(np.float32)
+            rest = rest - zero_point(ep, m) if relative else rest
+            resting[m].append(np.repeat(rest[None], len(t_idx), 0))
         anchors.append(np.stack([anchor_vector(ep.state, ep.action, t, horizon, action_stride) for t in t_idx]))
     return Samples(np.concatenate(ep_idx), np.concatenate(steps), {m: np.concatenate(v) for m, v in sensors.items()},
                    np.concatenate(anchors).astype(np.float32), [ep.name for ep in ds.episodes],
