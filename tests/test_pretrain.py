@@ -146,6 +146,10 @@ def test_ridge_and_r2():
     groups = np.repeat(np.arange(10), 20)
     assert cv_r2(x, y, groups) > 0.99
     assert cv_r2(rng.normal(size=(200, 3)), y, groups) < 0.1
+    # Many nearly constant, uninformative dimensions (an embedding of resting noise) must not be
+    # blown up into a wild out-of-fold fit: R² stays near zero.
+    flat = 1e-4 * rng.normal(size=(200, 150))
+    assert -0.1 < cv_r2(flat, y, groups) < 0.1
 
 
 def test_resnet_loads_torchvision_style_weights(tmp_path):

@@ -3,8 +3,8 @@
 - Time to contact: over the approach interval (the 60 control steps before t_c), ridge regression
   from an embedding to the remaining time (t_c - t) / 30 s, cross-validated by episode (5 folds),
   R² of the pooled out-of-fold predictions. References: the raw proximity values at t (6 counts,
-  relative to the zero point as the encoders' input is)
-  and the untrained encoder (the run's seeded initial weights); also the tactile embedding.
+  relative to the zero point as the encoders' input is) and the untrained encoder (the run's
+  seeded initial weights); also the tactile embedding.
 - Cross-sensor retrieval: during contact in held-out episodes, for each tactile embedding, is the
   most similar proximity embedding the one of the same step? Recall@1 divided by chance (1/N).
 - Holdout: a regressor fitted on the demonstrations, applied without refitting to other
@@ -12,7 +12,7 @@
   (`samples.sensor_histories`), which aligns their initial resting proximity to the
   demonstrations'. The refit R² on those recordings is reported beside it.
 
-Features are standardised with the fitting data's statistics; the ridge penalty is fixed (1.0).
+Ridge features are centred, not scaled; the penalty is fixed (1.0).
 """
 
 from __future__ import annotations
@@ -59,18 +59,22 @@ def approach_samples(enc: Encoders, ds: Dataset) -> Approach:
 
 
 class Ridge:
+    """Least squares with an L2 penalty and an intercept, on centred but unscaled features (as
+    scikit-learn's Ridge): embedding dimensions that barely vary, such as the tactile
+    embedding's before contact, then carry little weight instead of amplified noise."""
+
     def __init__(self, alpha: float = RIDGE_ALPHA):
         self.alpha = alpha
 
     def fit(self, x: np.ndarray, y: np.ndarray) -> "Ridge":
-        self.mu, self.sd = x.mean(0), x.std(0) + 1e-8
-        z = (x - self.mu) / self.sd
-        self.y0 = y.mean()
+        x = x.astype(np.float64)
+        self.mu, self.y0 = x.mean(0), y.mean()
+        z = x - self.mu
         self.w = np.linalg.solve(z.T @ z + self.alpha * np.eye(z.shape[1]), z.T @ (y - self.y0))
         return self
 
     def predict(self, x: np.ndarray) -> np.ndarray:
-        return ((x - self.mu) / self.sd) @ self.w + self.y0
+        return (x.astype(np.float64) - self.mu) @ self.w + self.y0
 
 
 def r2(y: np.ndarray, pred: np.ndarray) -> float:

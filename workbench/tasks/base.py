@@ -47,11 +47,11 @@ class ExpertTiming:
     transfer_speed: tuple[float, float] = (0.08, 0.11)    # m/s towards the pre-grasp pose
     approach_speed: tuple[float, float] = (0.025, 0.033)  # m/s for the final descent
     approach_height: tuple[float, float] = (0.08, 0.11)   # m above the grasp pose where descent starts
-    close_steps: tuple[int, int] = (30, 45)      # gripper closing ramp, like a held key
+    close_steps: tuple[int, int] = (20, 60)      # gripper closing ramp, like a held key at a chosen speed
     settle_steps: tuple[int, int] = (12, 22)     # hold after closing
     lift_speed: tuple[float, float] = (0.06, 0.08)
     hold_steps: tuple[int, int] = (35, 55)       # hold at the end
-    offset: float = 0.004                        # m, uniform grasp-point error per axis
+    offset: float = 0.012                        # m, uniform grasp-point error per axis (teleop-like)
     tremor: float = 0.004                        # m/s, hand tremor on the twist
 
     def draw(self, rng: np.random.Generator) -> dict:
