@@ -118,7 +118,7 @@ def _pretrain_throughput(args: tuple[str, str, int, int]) -> dict:
     import torch
 
     from .learn.contrastive import BatchSampler, Objective, propra_weights
-    from .learn.pretrain import PRESETS, Batcher, build_models, embed
+    from .learn.pretrain import PRESETS, Batcher, build_models, train_step
     from .learn.samples import Normalizer, Samples
 
     preset, method, steps, seed = args
@@ -149,10 +149,7 @@ def _pretrain_throughput(args: tuple[str, str, int, int]) -> dict:
         t0 = time.perf_counter()
         batch = batcher(sampler.sample())
         t1 = time.perf_counter()
-        loss, _ = obj(*embed(models, batch))
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+        train_step(models, obj, opt, batch)
         t2 = time.perf_counter()
         if k:                                     # the first step warms up allocators
             load += t1 - t0

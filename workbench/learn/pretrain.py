@@ -117,6 +117,15 @@ def embed(models: dict, batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tens
     return anchor, sensors
 
 
+def train_step(models: dict, objective: Objective, opt: torch.optim.Optimizer, batch: dict) -> float:
+    """One optimiser step on one batch; returns the loss."""
+    loss, _ = objective(*embed(models, batch))
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    return float(loss.detach())
+
+
 def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: int = 0,
              image_weights: Path | None = None, rerun: bool = False, rerun_save: Path | None = None,
              progress: bool = True, overrides: dict | None = None) -> dict:
@@ -205,14 +214,10 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
                 t0 = time.perf_counter()
                 batch = batcher(train[idx])
                 t1 = time.perf_counter()
-                loss, _ = objective(*embed(models, batch))
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
+                losses.append(train_step(models, objective, opt, batch))
                 t2 = time.perf_counter()
                 load_s += t1 - t0
                 step_s += t2 - t0
-                losses.append(float(loss.detach()))
             v = validate()
             curve.append({"epoch": epoch, "train_loss": float(np.mean(losses)), "val_loss": v,
                           "temperature": float(objective.tau.detach())})

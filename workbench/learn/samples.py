@@ -74,9 +74,9 @@ def build_samples(ds: Dataset, history: int = 50, stride: int = 5, horizon: int 
         steps.append(t_idx)
         for m in modalities:
             sensors[m].append(sensor_histories(ep, m, history, relative)[t_idx])
-            rest = ep.resting(m)
-            rest = zero_point(ep, m) if rest is None else rest.astype(np.float32)
-            rest = rest - zero_point(ep, m) if relative else rest
+            zp, cal = zero_point(ep, m), ep.resting(m)
+            rest = zp if cal is None else cal.astype(np.float32)
+            rest = rest - zp if relative else rest
             resting[m].append(np.repeat(rest[None], len(t_idx), 0))
         anchors.append(np.stack([anchor_vector(ep.state, ep.action, t, horizon, action_stride) for t in t_idx]))
     return Samples(np.concatenate(ep_idx), np.concatenate(steps), {m: np.concatenate(v) for m, v in sensors.items()},
