@@ -22,17 +22,12 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import WorkbenchError
+from ..fsio import atomic_write_json
 from ..phases import contact_onset, phase_labels
 from .bag import EpisodeData, read_bag
 
 INDEX = "index.json"
 CACHE_VERSION = 1
-
-
-def _atomic_write_json(path: Path, data: dict) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True))
-    os.replace(tmp, path)
 
 
 def episode_dirs(root: Path) -> list[Path]:
@@ -83,7 +78,7 @@ class DatasetWriter:
         return index
 
     def _save_index(self) -> None:
-        _atomic_write_json(self.root / INDEX, self.index)
+        atomic_write_json(self.root / INDEX, self.index, sort_keys=True)
 
     @property
     def count(self) -> int:
