@@ -172,3 +172,64 @@ def bench_pretrain(steps: int = 5) -> list[dict]:
         with ctx.Pool(1) as pool:
             out.append(pool.apply(_pretrain_throughput, (job,)))
     return out
+
+
+def _policy_figures(args: tuple[str, int, int]) -> list[dict]:
+    """One preset's policy with random weights: the latency of one chunk prediction (observation
+    encoding + 8 DDIM steps) on one core, and training samples/s on the machine's threads."""
+    import torch
+
+    from .learn.policy import PRESETS, DiffusionPolicy, PolicyShapes
+    from .learn.pretrain import PRESETS as PRETRAIN
+
+    preset, predictions, train_steps = args
+    cfg = PRESETS[preset]
+    sensors = PRETRAIN[cfg.sensor_preset]
+    torch.manual_seed(0)
+    model = DiffusionPolicy(cfg, PolicyShapes(8, 7, {m: sensors.sensor_encoder(m) for m in ("tactile", "proximity")}))
+    params = sum(p.numel() for p in model.parameters())
+
+    def obs(b: int) -> dict:
+        s = cfg.image_size
+        return {"images": {c: torch.randint(0, 255, (b, s, s, 3), dtype=torch.uint8) for c in cfg.cameras},
+                "state": torch.randn(b, 8), "tactile": torch.randn(b, sensors.history, 3),
+                "proximity": torch.randn(b, sensors.history, 6)}
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    model.eval()
+    x, gen, times = obs(1), torch.Generator().manual_seed(0), []
+    for k in range(predictions + 2):
+        start = time.perf_counter()
+        model.predict_chunk(x, gen)
+        if k >= 2:                                # two warm-up calls
+            times.append(time.perf_counter() - start)
+    torch.set_num_threads(threads)
+    model.train()
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr)
+    batch, actions, elapsed = obs(cfg.batch), torch.rand(cfg.batch, cfg.horizon, 7) * 2 - 1, 0.0
+    for k in range(train_steps + 1):
+        start = time.perf_counter()
+        loss = model.loss(batch, actions)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if k:
+            elapsed += time.perf_counter() - start
+    ms = np.array(times) * 1000
+    return [{"name": f"policy {preset} predict (1 core, {cfg.inference_steps} DDIM steps)",
+             "median_ms": round(float(np.median(ms)), 1), "p95_ms": round(float(np.percentile(ms, 95)), 1),
+             "parameters": params},
+            {"name": f"policy {preset} train ({threads} threads, batch {cfg.batch})",
+             "samples_per_s": round(train_steps * cfg.batch / elapsed, 1), "parameters": params}]
+
+
+def bench_policy(predictions: int = 30) -> list[dict]:
+    """`workbench bench policy`: the quick and paper policies, each in a fresh process."""
+    import multiprocessing as mp
+
+    out = []
+    for job in (("quick", predictions, 10), ("paper", max(5, predictions // 3), 2)):
+        with mp.get_context("spawn").Pool(1) as pool:
+            out += pool.apply(_policy_figures, (job,))
+    return out

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from .errors import WorkbenchError
 
-NOT_BUILT = ("train", "eval", "run")
+NOT_BUILT = ("run",)
 
 
 def _print_table(rows: list[dict]) -> None:
@@ -81,6 +81,48 @@ def _cmd_pretrain(args) -> int:
     return 0
 
 
+def _cmd_train(args) -> int:
+    from .learn.train import TrainingInterrupted, train
+
+    if args.no_encoders and args.encoders:
+        raise WorkbenchError("--encoders and --no-encoders exclude each other")
+    if args.obs == "vision+sensors" and not (args.encoders or args.no_encoders):
+        raise WorkbenchError("--obs vision+sensors needs --encoders RUN (a `workbench pretrain` run) or "
+                             "--no-encoders (randomly initialised sensor encoders)")
+    try:
+        s = train(Path(args.data), Path(args.out), Path(args.encoders) if args.encoders else None, obs=args.obs,
+                  preset=args.preset, seed=args.seed, epochs=args.epochs, resume=args.resume, device=args.device,
+                  rerun=args.rerun, rerun_save=Path(args.rerun_save) if args.rerun_save else None)
+    except TrainingInterrupted as e:
+        s = e.summary
+        print(f"workbench train: interrupted; {s['out']} keeps the checkpoint of epoch {s['epochs']} of {s['of']} "
+              "(--resume continues it)", file=sys.stderr)
+        return 130
+    print(f"{s['out']}: {s['obs']} policy for {s['task']}, {s['epochs']} epochs on {s['samples']} samples "
+          f"({s['parameters'] / 1e6:.2f} M parameters, {s['device']}) in {s['seconds']:.0f} s; final loss {s['loss']:.4f}")
+    return 0
+
+
+def _cmd_eval(args) -> int:
+    from .evaluate import EvalConfig, evaluate
+
+    cfg = EvalConfig(policy=Path(args.policy), task=args.task, trials=args.trials, seed=args.seed,
+                     workers=args.workers, record=Path(args.record) if args.record else None,
+                     out=Path(args.out) if args.out else None, action_steps=args.action_steps,
+                     max_steps=args.max_steps, rerun=args.rerun,
+                     rerun_save=Path(args.rerun_save) if args.rerun_save else None)
+    r = evaluate(cfg)
+    rows = [{"seed": t["seed"], "success": "yes" if t["success"] else "no", "steps": t["steps"],
+             "contact": "-" if t["contact_onset"] is None else t["contact_onset"],
+             "t_success_s": "-" if t["time_to_success_s"] is None else t["time_to_success_s"],
+             "infer_ms": t["inference_ms_median"]} for t in r["per_trial"]]
+    _print_table(rows)
+    print(f"{r['task']}: {r['successes']}/{r['trials']} successful ({100 * r['success_rate']:.0f} %), seeds "
+          f"{r['seeds'][0]}..{r['seeds'][1]}, inference median {r['inference_ms_median']:.1f} ms / p95 "
+          f"{r['inference_ms_p95']:.1f} ms per chunk; wrote {Path(args.out or args.policy) / 'eval.json'}")
+    return 0
+
+
 def _cmd_analyze(args) -> int:
     from .learn.probes import analyze, format_rows
 
@@ -92,10 +134,8 @@ def _cmd_analyze(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from .bench import bench_experts, bench_pretrain, bench_sim
+    from .bench import bench_experts, bench_policy, bench_pretrain, bench_sim
 
-    if args.what == "policy":
-        return _not_built(f"bench {args.what}")
     results = []
     if args.what in ("sim", "all"):
         results += bench_sim(steps=args.steps)
@@ -103,13 +143,18 @@ def _cmd_bench(args) -> int:
         results += bench_experts(episodes=args.episodes, workers=args.workers)
     if args.what in ("pretrain", "all"):
         results += bench_pretrain()
+    if args.what in ("policy", "all"):
+        results += bench_policy()
     if args.json:
         print(json.dumps(results, indent=2))
     else:
         sims = [r for r in results if "steps_per_s" in r]
         experts = [r for r in results if "success_rate" in r]
-        learn = [{k: v for k, v in r.items() if k != "config"} for r in results if "samples_per_s" in r]
-        for rows in (sims, experts, learn):
+        learn = [{k: v for k, v in r.items() if k != "config"} for r in results
+                 if "samples_per_s" in r and "preset" in r]
+        policy = [{k: r.get(k, "") for k in ("name", "median_ms", "p95_ms", "samples_per_s", "parameters")}
+                  for r in results if r.get("name", "").startswith("policy")]
+        for rows in (sims, experts, learn, policy):
             if rows:
                 _print_table(rows)
     return 0
@@ -160,8 +205,33 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--epochs", type=int, help="override the preset's number of epochs")
     pre.add_argument("--image-weights", help="ImageNet ResNet-18 weights (torchvision names; .safetensors or .pt)")
     _add_rerun_flags(pre)
-    sub.add_parser("train", help="train a diffusion policy")
-    sub.add_parser("eval", help="evaluate a policy by rollouts")
+    tr = sub.add_parser("train", help="train a diffusion policy")
+    tr.add_argument("--data", required=True, help="dataset folder (demonstrations)")
+    tr.add_argument("--out", required=True, help="run folder to write")
+    enc = tr.add_mutually_exclusive_group()
+    enc.add_argument("--encoders", help="a `workbench pretrain` run: its sensor encoders and normaliser, fine-tuned")
+    enc.add_argument("--no-encoders", action="store_true", help="randomly initialised sensor encoders")
+    tr.add_argument("--obs", choices=["vision", "vision+sensors"], default="vision+sensors",
+                    help="vision: cameras + q_t; vision+sensors: + tactile and proximity tokens (default)")
+    tr.add_argument("--preset", choices=["quick", "paper"], default="quick")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--epochs", type=int, help="override the preset's number of epochs")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    tr.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                    help="auto: CUDA (bf16 autocast) when present, else CPU")
+    _add_rerun_flags(tr)
+    ev = sub.add_parser("eval", help="evaluate a policy by rollouts")
+    ev.add_argument("--policy", required=True, help="a `workbench train` run folder")
+    ev.add_argument("--task", required=True, help="task name (the policy's own)")
+    ev.add_argument("--trials", type=int, required=True, help="rollouts, one seed each")
+    ev.add_argument("--seed", type=int, help="first trial seed (default: past the training seeds, at least 1000)")
+    ev.add_argument("--workers", type=int, default=1, help="parallel processes (results identical to serial)")
+    ev.add_argument("--record", help="write each rollout as an episode bag into this dataset folder")
+    ev.add_argument("--out", help="folder for eval.json (default: the policy's run folder)")
+    ev.add_argument("--action-steps", type=int, help="actions executed per prediction (default: the run's, 8)")
+    ev.add_argument("--max-steps", type=int, help="cap each trial at this many control steps (default: the "
+                                                  "task's time limit)")
+    _add_rerun_flags(ev)
     ana = sub.add_parser("analyze", help="representation probes: time to contact, retrieval, holdout")
     ana.add_argument("--encoders", required=True, help="a `workbench pretrain` run folder")
     ana.add_argument("--data", required=True, help="demonstration dataset folder")
@@ -171,7 +241,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="speed benchmarks")
     bench.add_argument("what", choices=["sim", "experts", "pretrain", "policy", "all"],
                        help="sim: control steps/s; experts: scripted-expert success and episode statistics; "
-                            "pretrain: training samples/s, loading share and peak memory")
+                            "pretrain: training samples/s, loading share and peak memory; "
+                            "policy: prediction latency (one core) and training samples/s")
     bench.add_argument("--json", action="store_true", help="print a JSON list instead of a table")
     bench.add_argument("--steps", type=int, default=300, help="sim: control steps per configuration (default 300)")
     bench.add_argument("--episodes", type=int, default=50, help="experts: seeds per task (default 50)")
@@ -182,7 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "pretrain": _cmd_pretrain,
-                "analyze": _cmd_analyze, "bench": _cmd_bench}
+                "train": _cmd_train, "eval": _cmd_eval, "analyze": _cmd_analyze, "bench": _cmd_bench}
     try:
         if args.verb in NOT_BUILT:
             return _not_built(args.verb)

@@ -18,10 +18,14 @@ from .phases import CONTACT_THRESHOLD_AD, PHASE_NAMES
 STATE_NAMES = ["x", "y", "z", "rx", "ry", "rz", "finger_left", "finger_right"]
 
 
-def blueprint() -> rrb.Blueprint:
+def blueprint(policy: bool = False) -> rrb.Blueprint:
+    """The default layout; `policy` adds the predicted chunk views of a rollout."""
+    left = [rrb.Spatial2DView(origin="camera/hand", name="hand camera"),
+            rrb.Spatial2DView(origin="camera/front", name="front camera")]
+    if policy:
+        left.append(rrb.Spatial3DView(origin="policy", name="predicted TCP path (each chunk)"))
     return rrb.Blueprint(rrb.Horizontal(
-        rrb.Vertical(rrb.Spatial2DView(origin="camera/hand", name="hand camera"),
-                     rrb.Spatial2DView(origin="camera/front", name="front camera")),
+        rrb.Vertical(*left),
         rrb.Vertical(rrb.TimeSeriesView(origin="sensors/tactile", name="tactile [AD]"),
                      rrb.TimeSeriesView(origin="sensors/proximity", name="proximity [AD]"),
                      rrb.TimeSeriesView(origin="state", name="q_t"),
@@ -33,16 +37,18 @@ def blueprint() -> rrb.Blueprint:
 class RerunLogger:
     """One recording stream; `spawn` opens/connects a viewer, `save` writes an .rrd file headless."""
 
-    def __init__(self, spawn: bool = False, save: Path | None = None, app_id: str = "workbench"):
+    def __init__(self, spawn: bool = False, save: Path | None = None, app_id: str = "workbench",
+                 policy_views: bool = False):
         self.rec = rr.RecordingStream(app_id)
+        layout = blueprint(policy_views)
         if save is not None:
             Path(save).parent.mkdir(parents=True, exist_ok=True)
-            self.rec.save(str(save), default_blueprint=blueprint())
+            self.rec.save(str(save), default_blueprint=layout)
         if spawn:
-            self.rec.spawn(default_blueprint=blueprint())
+            self.rec.spawn(default_blueprint=layout)
         self.last_phase = None
 
-    def _time(self, episode: int, step: int, seconds: float) -> None:
+    def set_time(self, episode: int, step: int, seconds: float) -> None:
         self.rec.set_time("episode_index", sequence=episode)
         self.rec.set_time("frame_index", sequence=step)
         self.rec.set_time("timestamp", duration=seconds)
@@ -51,14 +57,14 @@ class RerunLogger:
                            resting: np.ndarray | None = None) -> None:
         """100 Hz samples, each at its own time; tactile also draws rest + 150 AD per channel."""
         for t, v in zip(times_s, counts):
-            self._time(episode, step, float(t))
+            self.set_time(episode, step, float(t))
             self.rec.log(f"sensors/{modality}", rr.Scalars(np.asarray(v, dtype=float)))
             if modality == "tactile" and resting is not None:
                 self.rec.log("sensors/tactile/contact_threshold", rr.Scalars(np.asarray(resting) + CONTACT_THRESHOLD_AD))
 
     def log_step(self, episode: int, step: int, seconds: float, images: dict[str, np.ndarray], state: np.ndarray,
                  action: np.ndarray, phase: int | None = None) -> None:
-        self._time(episode, step, seconds)
+        self.set_time(episode, step, seconds)
         for cam, rgb in images.items():
             self.rec.log(f"camera/{cam}", rr.Image(rgb))
         self.rec.log("state", rr.Scalars(np.asarray(state, dtype=float)))

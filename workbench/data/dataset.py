@@ -167,7 +167,7 @@ def _bag_key(bag: Path) -> list:
     return sorted([f.name, f.stat().st_size, f.stat().st_mtime_ns] for f in bag.iterdir() if f.is_file())
 
 
-def _resize(images: np.ndarray, size: int) -> np.ndarray:
+def resize_images(images: np.ndarray, size: int) -> np.ndarray:
     from PIL import Image
     if images.shape[1] == size and images.shape[2] == size:
         return images
@@ -190,7 +190,7 @@ def _load_cached(bag: Path, cache: Path, images: bool, image_size: int | None) -
         except (OSError, KeyError, ValueError):
             pass                                     # unreadable cache: decode the bag again
     data: EpisodeData = read_bag(bag, images=images)
-    cams = {c: _resize(v, image_size) if image_size else v for c, v in data.images.items()}
+    cams = {c: resize_images(v, image_size) if image_size else v for c, v in data.images.items()}
     cache.mkdir(exist_ok=True)
     arrays = {"key": key, "record": json.dumps(data.record), "state": data.state, "action": data.action,
               "joints": data.joints, "step_ns": data.step_ns, "modalities": json.dumps(list(data.sensors)),

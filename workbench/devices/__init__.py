@@ -1,1 +1,1 @@
-"""Sources of commands: keyboard, 3D mouse, scripted experts (and, later, policies)."""
+"""Sources of commands: keyboard, 3D mouse, scripted experts and trained policies."""

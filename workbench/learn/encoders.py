@@ -122,10 +122,13 @@ class ResNet18GN(nn.Module):
             cin = w
         self.out_dim = 512
 
-    def forward(self, x):
+    def feature_map(self, x):
+        """[B, 3, H, W] -> [B, 512, H/32, W/32], before pooling."""
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))
-        x = self.layer4(self.layer3(self.layer2(self.layer1(x))))
-        return x.mean(dim=(2, 3))
+        return self.layer4(self.layer3(self.layer2(self.layer1(x))))
+
+    def forward(self, x):
+        return self.feature_map(x).mean(dim=(2, 3))
 
     def load_pretrained(self, path) -> int:
         """Load ImageNet weights saved from torchvision's resnet18 (safetensors or a weights-only

@@ -1,0 +1,202 @@
+"""The diffusion policy, `workbench train`, the policy as a device and `workbench eval`."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from workbench.cli import main
+from workbench.errors import WorkbenchError
+from workbench.learn.policy import PRESETS, DecoderBlock, DiffusionPolicy, PolicyShapes, schedulers
+from workbench.learn.train import PolicyData, load_policy, train
+
+# A policy small enough to train in seconds on three 16 px episodes.
+TINY = {"image_size": 16, "hidden": 32, "heads": 2, "ff": 64, "layers": 1, "warmup_steps": 5, "batch": 128,
+        "noise_per_obs": 2, "random_shift": 1}
+
+
+def test_decoder_blocks_start_as_the_identity():
+    block = DecoderBlock(PRESETS["quick"])
+    x, c = torch.randn(2, 16, 128), torch.randn(2, 128)
+    assert torch.equal(block(x, c), x)
+
+
+def test_ddim_samples_start_at_the_noisiest_training_step():
+    ddpm, ddim = schedulers(PRESETS["paper"])
+    assert ddpm.config.num_train_timesteps == 100 and ddpm.config.beta_schedule == "squaredcos_cap_v2"
+    assert ddim.timesteps.tolist()[0] == 99 and len(ddim.timesteps) == 8
+
+
+def test_actions_normalise_to_the_unit_interval_and_back():
+    model = DiffusionPolicy(PRESETS["quick"], PolicyShapes(8, 7))
+    model.action_low.copy_(torch.arange(7.0))
+    model.action_high.copy_(torch.arange(7.0) * 2 + 1)
+    a = model.action_low + torch.rand(5, 16, 7) * (model.action_high - model.action_low)
+    n = model.normalize_actions(a)
+    assert n.min() >= -1 and n.max() <= 1
+    assert torch.allclose(model.unnormalize_actions(n), a, atol=1e-5)
+
+
+def test_action_chunks_repeat_the_last_action_past_the_end(tiny_dataset):
+    from workbench.data.dataset import load_dataset
+    ds = load_dataset(tiny_dataset, image_size=16)
+    cfg = PRESETS["quick"]
+    data = PolicyData.build(ds, cfg, None)
+    first = ds.episodes[0]
+    last = first.length - 1
+    assert data.chunks[0].tolist() == list(range(16))
+    assert data.chunks[last].tolist() == [last] * 16
+    assert data.chunks[first.length].tolist() == [first.length + k for k in range(16)]   # 2nd episode's own
+
+
+@pytest.fixture(scope="module")
+def tiny_policy(tiny_dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("policy") / "run"
+    train(tiny_dataset, out, None, obs="vision+sensors", preset="quick", seed=0, epochs=2, progress=False,
+          overrides=TINY)
+    return out
+
+
+def test_train_writes_a_complete_run(tiny_policy, tiny_dataset):
+    files = {p.name for p in tiny_policy.iterdir()}
+    assert {"policy.safetensors", "policy_ema.safetensors", "train_state.pt", "config.json", "curve.json",
+            "curve.png"} <= files
+    meta = json.loads((tiny_policy / "config.json").read_text())
+    assert meta["task"] == "pick_cup" and meta["epochs_done"] == 2 and meta["complete"]
+    assert [e["seed"] for e in meta["episodes"]] == [0, 1, 2]
+    assert meta["data"] == str(tiny_dataset.resolve())
+    assert meta["sensors"]["history"] == 50 and meta["sensors"]["channels"] == {"tactile": 3, "proximity": 6}
+    assert meta["sensors"]["encoders"]["run"] is None
+    assert meta["policy"]["horizon"] == 16 and meta["policy"]["inference_steps"] == 8
+    assert meta["render"] == {"image_size": 16, "image_format": "jpeg"}
+    assert set(meta["normalizers"]) >= {"action_low", "action_high", "state_mean", "tactile_mean", "proximity_std"}
+    raw, ema = load_file(str(tiny_policy / "policy.safetensors")), load_file(str(tiny_policy / "policy_ema.safetensors"))
+    assert raw.keys() == ema.keys()
+    assert any(not torch.equal(raw[k], ema[k]) for k in raw)          # EMA weights differ from the raw ones
+    curve = json.loads((tiny_policy / "curve.json").read_text())
+    assert len(curve["epochs"]) == 2 and all(np.isfinite(c["loss"]) for c in curve["steps"])
+
+
+def test_a_resumed_run_ends_where_an_uninterrupted_one_does(tiny_dataset, tmp_path):
+    def run(out, **kw):
+        return train(tiny_dataset, out, None, obs="vision", preset="quick", seed=3, epochs=2, progress=False,
+                     overrides=TINY, **kw)
+
+    run(tmp_path / "whole")
+
+    def stop(epoch):
+        if epoch == 1:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run(tmp_path / "cut", on_epoch_end=stop)
+    assert json.loads((tmp_path / "cut" / "config.json").read_text())["epochs_done"] == 1
+    run(tmp_path / "cut", resume=True)
+    for name in ("policy.safetensors", "policy_ema.safetensors"):
+        a, b = load_file(str(tmp_path / "whole" / name)), load_file(str(tmp_path / "cut" / name))
+        assert all(torch.equal(a[k], b[k]) for k in a), name
+
+
+def test_policy_device_input_matches_training_input(tiny_policy, tiny_dataset):
+    """Replaying a recorded episode's observations, the device builds the sensor histories and
+    images that training built for the same steps (zero point, codec and resize included)."""
+    from workbench.collect import make_world
+    from workbench.data.dataset import load_dataset
+    from workbench.devices.policy import PolicyDevice
+    from workbench.tasks import load_task
+    from workbench.episode import EpisodeLoop
+
+    policy = load_policy(tiny_policy)
+    ds = load_dataset(tiny_dataset, image_size=16)
+    ep = ds.episodes[0]
+    cfg = policy.config
+    from workbench.learn.train import sensor_input
+    data = PolicyData.build(ds, cfg, sensor_input(None, cfg.sensor_preset, 0))
+    world = make_world(16)
+    try:
+        loop = EpisodeLoop(world, load_task("pick_cup"), ep.record["seed"])   # the expert re-records seed 0
+        device = PolicyDevice(policy, seed=0)
+        for t in range(40):
+            obs, _ = loop.step()
+            device._push_samples(obs)
+            x = device._model_input(obs)
+            if t >= 3:                   # from the 10th sample on, the zero point is the dataset's
+                for m in ("tactile", "proximity"):
+                    assert np.allclose(x[m][0].numpy(), data.sensors[m][t], atol=1e-4), (m, t)
+            for cam in cfg.cameras:
+                assert np.abs(x["images"][cam][0].numpy().astype(int) - ep.images[cam][t].astype(int)).max() <= 1
+    finally:
+        world.close()
+
+
+def test_eval_reports_every_trial_and_workers_match_serial(tiny_policy, tmp_path, capsys):
+    args = ["eval", "--policy", str(tiny_policy), "--task", "pick_cup", "--trials", "2", "--max-steps", "40"]
+    assert main(args + ["--out", str(tmp_path / "serial"), "--record", str(tmp_path / "rollouts")]) == 0
+    assert main(args + ["--out", str(tmp_path / "parallel"), "--workers", "2"]) == 0
+    serial = json.loads((tmp_path / "serial" / "eval.json").read_text())
+    parallel = json.loads((tmp_path / "parallel" / "eval.json").read_text())
+    assert serial["task"] == "pick_cup" and serial["trials"] == 2 and serial["successes"] == 0
+    assert serial["success_rate"] == 0.0
+    keys = ("seed", "success", "steps", "contact_onset", "time_to_success_s", "inference_ms_median", "inference_ms_p95")
+    assert all(k in t for t in serial["per_trial"] for k in keys)
+    assert [t["seed"] for t in serial["per_trial"]] == [1000, 1001]           # past the training seeds 0..2
+    assert all(t["steps"] == 40 and t["predictions"] == 5 for t in serial["per_trial"])
+    strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("inference")} for r in rows]   # noqa: E731
+    assert strip(serial["per_trial"]) == strip(parallel["per_trial"])
+    # the recorded rollouts are episode bags by the same contract, device "policy"
+    from workbench.data.dataset import load_dataset
+    rec = load_dataset(tmp_path / "rollouts", images=False)
+    assert [e.record["device"] for e in rec.episodes] == ["policy", "policy"]
+    assert [e.record["seed"] for e in rec.episodes] == [1000, 1001] and all(e.length == 40 for e in rec.episodes)
+    assert "0/2 successful" in capsys.readouterr().out
+
+
+def test_eval_seeds_must_be_disjoint_from_the_training_seeds(tiny_policy, tmp_path, capsys):
+    assert main(["eval", "--policy", str(tiny_policy), "--task", "pick_cup", "--trials", "3", "--seed", "1",
+                 "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "overlap the training data's seeds (1, 2)" in err and "at least 3" in err
+    assert not (tmp_path / "eval.json").exists()
+
+
+def test_train_and_eval_bad_input(tiny_policy, tiny_dataset, tmp_path, capsys):
+    from workbench.learn.pretrain import pretrain
+    enc = tmp_path / "enc"
+    pretrain(tiny_dataset, "none", enc, progress=False)
+    cases = [
+        (["eval", "--policy", str(enc), "--task", "pick_cup", "--trials", "1"], "is not a policy run"),
+        (["eval", "--policy", str(tmp_path / "nothing"), "--task", "pick_cup", "--trials", "1"], "no config.json"),
+        (["eval", "--policy", str(tiny_policy), "--task", "pick_sponge", "--trials", "1"],
+         "trained on pick_cup data"),
+        (["eval", "--policy", str(tiny_policy), "--task", "pick_cup", "--trials", "0"], "--trials"),
+        (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--obs", "vision", "--encoders",
+          str(enc)], "--obs vision takes no --encoders"),
+        (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p")], "needs --encoders RUN"),
+        (["train", "--data", str(tiny_dataset), "--out", str(tiny_policy), "--no-encoders"], "already holds"),
+        (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--encoders", str(tiny_policy)],
+         "no normalizer.json"),
+    ]
+    for argv, expected in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and expected in err, (argv, err)
+    assert not (tmp_path / "p").exists()
+    # an incomplete policy folder: its config without weights
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "config.json").write_text((tiny_policy / "config.json").read_text())
+    with pytest.raises(WorkbenchError, match="no policy_ema.safetensors"):
+        load_policy(broken)
+
+
+def test_encoder_channels_must_match_the_dataset(tiny_dataset, tmp_path):
+    from workbench.learn.pretrain import pretrain
+    enc = tmp_path / "enc"
+    pretrain(tiny_dataset, "none", enc, progress=False)
+    meta = json.loads((enc / "config.json").read_text())
+    meta["channels"]["proximity"] = 5
+    (enc / "config.json").write_text(json.dumps(meta))
+    with pytest.raises(WorkbenchError, match="5 proximity channels.*6"):
+        train(tiny_dataset, tmp_path / "p", enc, progress=False, overrides=TINY, epochs=1)

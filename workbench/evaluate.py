@@ -1,0 +1,233 @@
+"""`workbench eval`: headless rollouts of a trained policy in the simulated cell.
+
+    for each trial seed s (disjoint from the training data's seeds):
+        reset(s) ─► PolicyDevice ─► World.step ... until success has held 1 s or the time limit
+                 └► optionally recorded as an episode bag (device "policy"), logged to Rerun
+
+Trials fan out over worker processes; each trial depends only on its seed (the world is rebuilt
+from it, the diffusion noise is seeded by it, torch runs on one thread), so the results are the
+same for any number of workers. Nothing here reads simulator state except the task's success
+predicate and, for the report, the episode's contact onset from the tactile stream.
+"""
+
+from __future__ import annotations
+
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .collect import EpisodeRecorder, make_world
+from .data.dataset import DatasetWriter
+from .episode import EpisodeLoop
+from .errors import WorkbenchError
+from .fsio import atomic_write_json
+from .phases import contact_onset, phase_labels
+from .tasks import load_task
+
+SUCCESS_HOLD_S = 1.0
+
+
+@dataclass
+class EvalConfig:
+    policy: Path
+    task: str
+    trials: int = 20
+    seed: int | None = None              # first trial seed; None: just past the training seeds (at least 1000)
+    workers: int = 1
+    record: Path | None = None
+    out: Path | None = None              # eval.json goes here (default: the policy's run folder)
+    action_steps: int | None = None      # override the run's receding horizon (executed steps per chunk)
+    max_steps: int | None = None         # cap on a trial's length (default: the task's time limit)
+    rerun: bool = False
+    rerun_save: Path | None = None
+
+    def __post_init__(self):
+        if self.trials < 1:
+            raise WorkbenchError(f"--trials must be at least 1, got {self.trials}")
+        if self.workers < 1:
+            raise WorkbenchError(f"--workers must be at least 1, got {self.workers}")
+        if self.max_steps is not None and self.max_steps < 1:
+            raise WorkbenchError(f"--max-steps must be at least 1, got {self.max_steps}")
+
+
+def trial_seeds(cfg: EvalConfig, train_seeds: set[int]) -> list[int]:
+    first = cfg.seed if cfg.seed is not None else max(1000, max(train_seeds, default=-1) + 1)
+    seeds = list(range(first, first + cfg.trials))
+    overlap = sorted(train_seeds.intersection(seeds))
+    if overlap:
+        raise WorkbenchError(f"--seed {first} with --trials {cfg.trials}: seeds {first}..{seeds[-1]} overlap the "
+                             f"training data's seeds ({', '.join(map(str, overlap[:5]))}"
+                             f"{' …' if len(overlap) > 5 else ''}); choose a --seed of at least {max(train_seeds) + 1}")
+    return seeds
+
+
+def run_trial(world, task, policy, seed: int, action_steps: int | None = None, max_steps: int | None = None,
+              record: Path | None = None, logger=None, index: int = 0) -> tuple[dict, dict | None]:
+    """One rollout; returns its report row and, when recorded, the bag's /episode record."""
+    from .devices.policy import PolicyDevice
+
+    on_chunk = None
+    if logger is not None:
+        on_chunk = _chunk_logger(logger, index, world)
+    device = PolicyDevice(policy, seed, action_steps, on_chunk)
+    loop = EpisodeLoop(world, task, seed, device, stop_after_success_s=SUCCESS_HOLD_S)
+    if max_steps is not None:
+        loop.limit = min(loop.limit, max_steps)
+    recorder = EpisodeRecorder(world, record, policy.meta["render"]["image_format"]) if record else None
+    resting = {s.name: s.resting() for s in world.sensors}
+    tactile = []
+    try:
+        while not loop.finished:
+            obs, action = loop.step()
+            tactile.append(obs.samples["tactile"][1][-1])
+            if recorder is not None:
+                recorder(obs, action)
+            if logger is not None:
+                from .rerun_log import log_live_step
+                log_live_step(logger, index, obs, action, resting)
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
+    result = loop.result()
+    onset = contact_onset(np.array(tactile), resting["tactile"])
+    if logger is not None:
+        for t, phase in enumerate(phase_labels(result.steps, onset)):
+            logger.set_time(index, t, t / world.config.control_hz)
+            logger.rec.log("phase", _rr().Scalars(float(phase)))
+        logger.log_text(f"trial {index} (seed {seed}): {'success' if result.success else 'failure'} "
+                        f"after {result.steps} steps")
+    inference_ms = np.array(device.inference_s) * 1000
+    hz = world.config.control_hz
+    row = {"seed": seed, "success": bool(result.success), "steps": result.steps, "timed_out": result.timed_out,
+           "success_step": result.success_step,
+           "time_to_success_s": None if result.success_step is None else round(result.success_step / hz, 3),
+           "contact_onset": onset, "predictions": len(inference_ms),
+           "inference_ms_median": round(float(np.median(inference_ms)), 2),
+           "inference_ms_p95": round(float(np.percentile(inference_ms, 95)), 2)}
+    if not result.success:
+        row["failure"] = ("time limit reached" if result.timed_out else "success did not hold") + \
+                         (", no contact" if onset is None else f", contact at step {onset}")
+    record_json = recorder.finish(task, result, "policy") if recorder is not None else None
+    return row, record_json
+
+
+def _rr():
+    import rerun as rr
+    return rr
+
+
+def _chunk_logger(logger, index: int, world):
+    """Each predicted chunk: its joint targets as a tensor and the TCP path they trace (the robot's
+    kinematic model, no simulator state)."""
+    from .kinematics import tool_pose
+    rr = _rr()
+    tool = world.robot.tool_from_flange
+
+    def log(step: int, chunk: np.ndarray) -> None:
+        logger.set_time(index, step, step / world.config.control_hz)
+        logger.rec.log("policy/chunk", rr.Tensor(chunk, dim_names=["step", "action"]))
+        path = np.array([tool_pose(q[:6].astype(float), tool)[:3, 3] for q in chunk])
+        logger.rec.log("policy/tcp_plan", rr.LineStrips3D([path]), rr.Points3D(path[:1]))
+        logger.rec.log("policy/gripper_plan", rr.Scalars(float(chunk[0, 6])))
+    return log
+
+
+# --- workers -------------------------------------------------------------------------------------
+
+_worker: dict = {}
+
+
+def _init_worker(run: str, task: str, image_size: int) -> None:
+    import torch
+
+    from .learn.train import load_policy
+    torch.set_num_threads(1)
+    _worker.update(policy=load_policy(Path(run)), task=load_task(task), world=make_world(image_size))
+
+
+def _worker_trial(args: tuple[int, int | None, int | None, str | None]) -> tuple[dict, dict | None]:
+    seed, action_steps, max_steps, record = args
+    return run_trial(_worker["world"], _worker["task"], _worker["policy"], seed, action_steps, max_steps,
+                     Path(record) if record else None)
+
+
+def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
+    """Roll the policy out `cfg.trials` times; writes and returns the eval.json report."""
+    from tqdm import tqdm
+
+    from .learn.train import load_policy
+    policy = load_policy(cfg.policy)
+    trained_on = policy.meta["task"]
+    if trained_on != cfg.task:
+        raise WorkbenchError(f"--task {cfg.task}: the policy {cfg.policy} was trained on {trained_on} data")
+    task = load_task(cfg.task)
+    if cfg.action_steps is not None and not 1 <= cfg.action_steps <= policy.config.horizon:
+        raise WorkbenchError(f"--action-steps {cfg.action_steps} outside 1..{policy.config.horizon} (the horizon)")
+    seeds = trial_seeds(cfg, policy.train_seeds)
+    size = int(policy.meta["render"]["image_size"])
+    writer = None
+    if cfg.record is not None:
+        writer = DatasetWriter(cfg.record, {"task": cfg.task, "seed": seeds[0], "image_size": size,
+                                            "image_format": policy.meta["render"]["image_format"]})
+    out = Path(cfg.out) if cfg.out is not None else Path(cfg.policy)
+    out.mkdir(parents=True, exist_ok=True)
+    logger = None
+    if cfg.rerun or cfg.rerun_save:
+        from .rerun_log import RerunLogger
+        logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save, app_id="workbench-eval", policy_views=True)
+    rows: list[dict] = []
+    bar = tqdm(total=len(seeds), desc=f"eval {cfg.task}", unit="trial", disable=not progress, dynamic_ncols=True)
+    start = time.perf_counter()
+
+    def done(row: dict, record_json: dict | None, path: Path | None) -> None:
+        rows.append(row)
+        if writer is not None:
+            writer.add(path, record_json)
+        bar.update(1)
+        bar.set_postfix(success=f"{sum(r['success'] for r in rows)}/{len(rows)}")
+
+    try:
+        paths = {s: writer.tmp_path(s) if writer else None for s in seeds}
+        if cfg.workers == 1 or len(seeds) == 1 or logger is not None:
+            import torch
+            threads = torch.get_num_threads()
+            torch.set_num_threads(1)            # the same arithmetic as in the workers
+            world = make_world(size)
+            try:
+                for k, s in enumerate(seeds):
+                    done(*run_trial(world, task, policy, s, cfg.action_steps, cfg.max_steps, paths[s], logger, k),
+                         paths[s])
+            finally:
+                world.close()
+                torch.set_num_threads(threads)
+        else:
+            with ProcessPoolExecutor(min(cfg.workers, len(seeds)), initializer=_init_worker,
+                                     initargs=(str(cfg.policy), cfg.task, size)) as pool:
+                jobs = [(s, cfg.action_steps, cfg.max_steps, str(paths[s]) if paths[s] else None) for s in seeds]
+                for s, (row, record_json) in zip(seeds, pool.map(_worker_trial, jobs)):
+                    done(row, record_json, paths[s])
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.remove_temporaries()
+        if logger is not None:
+            logger.close()
+    inference = [r["inference_ms_median"] for r in rows]
+    successes = sum(r["success"] for r in rows)
+    report = {
+        "task": cfg.task, "trials": len(rows), "successes": successes,
+        "success_rate": round(successes / len(rows), 4), "policy": str(Path(cfg.policy).resolve()),
+        "policy_obs": policy.meta["obs"], "epochs": policy.meta["epochs_done"],
+        "action_steps": cfg.action_steps or policy.config.action_steps, "horizon": policy.config.horizon,
+        "max_steps": cfg.max_steps or task.max_steps(30), "seeds": [seeds[0], seeds[-1]], "workers": cfg.workers, "wall_s": round(time.perf_counter() - start, 1),
+        "inference_ms_median": round(float(np.median(inference)), 2),
+        "inference_ms_p95": round(float(np.percentile([r["inference_ms_p95"] for r in rows], 95)), 2),
+        "recorded": str(cfg.record) if cfg.record else None,
+        "per_trial": rows,
+    }
+    atomic_write_json(out / "eval.json", report)
+    return report

@@ -1,0 +1,355 @@
+"""The diffusion policy (paper IV-C), DiT-style, in dependency order:
+config -> image encoders -> observation tokenizer -> observation encoder -> noise network -> policy.
+
+    cameras (1 token each) ─┐
+    q_t (1 token)          ─┼─► self-attention encoder, layer i ─► mean ─► c_i ─┐
+    tactile, proximity     ─┘    (L = 50 histories, sensor encoders g_m)        │ + time embedding
+                                                                                 ▼
+    noisy actions a_t..a_{t+15} ─► 16 action tokens ─► decoder block i (self-attention + MLP,
+                                                        adaLN from c_i, zero-initialised gates)
+                                                     ─► predicted noise ε [16, A]
+
+The encoder runs once per prediction; only the decoder runs at each of the 8 DDIM steps.
+Observation steps: one. The policy sees the cameras and q_t of the current step only; the
+fingertip tokens carry their own 0.5 s of 100 Hz history, which is where the fast dynamics live
+(contact transients), so a second camera frame would double the image cost for little.
+
+All normalisers are buffers of the module, so the weights file alone rebuilds a usable policy:
+images uint8 -> ImageNet normalisation, q_t -> mean/std, sensor counts (relative to the
+episode's zero point) -> the encoder run's mean/std, actions <-> [-1, 1] by min/max.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import torch
+from torch import nn
+
+from .encoders import IMAGENET_MEAN, IMAGENET_STD, ResNet18GN, SensorEncoder, SensorEncoderConfig
+
+OBS_KINDS = ("vision", "vision+sensors")
+
+
+@dataclass
+class PolicyConfig:
+    obs: str = "vision+sensors"                   # "vision": cameras + q_t only
+    cameras: tuple[str, ...] = ("hand", "front")
+    image_size: int = 224                         # the image encoder's input (the dataset's is resized to it)
+    image_encoder: str = "resnet18"               # "resnet18" (GroupNorm 16) or "cnn" (small, for CPUs)
+    image_pool: str = "mean"                      # "mean" (DiT-Policy's pooled token) or "keypoints" (spatial softmax)
+    random_shift: int = 0                         # training augmentation: shift images by up to this many pixels
+    hidden: int = 512
+    heads: int = 8
+    ff: int = 2048
+    layers: int = 6                               # encoder layers = decoder blocks (block i reads layer i)
+    dropout: float = 0.1
+    horizon: int = 16                             # predicted actions per chunk
+    action_steps: int = 8                         # executed per prediction (receding horizon)
+    train_timesteps: int = 100
+    inference_steps: int = 8
+    noise_per_obs: int = 1                        # noise draws per encoded observation in training
+    epochs: int = 1000
+    batch: int = 64
+    lr: float = 3e-4
+    betas: tuple[float, float] = (0.95, 0.999)
+    weight_decay: float = 1e-6
+    warmup_steps: int = 2000
+    ema_power: float = 0.75                       # EMA decay 1 - (1 + step)^-power, at most ema_max
+    ema_max: float = 0.9999
+    sensor_preset: str = "paper"                  # sensor encoder size when none is transferred (--no-encoders)
+
+    def __post_init__(self):
+        if self.obs not in OBS_KINDS:
+            raise ValueError(f"obs {self.obs!r} unknown; expected one of: {', '.join(OBS_KINDS)}")
+        if self.image_encoder not in ("resnet18", "cnn"):
+            raise ValueError(f"image_encoder {self.image_encoder!r} unknown; expected resnet18 or cnn")
+        if self.image_pool not in ("mean", "keypoints"):
+            raise ValueError(f"image_pool {self.image_pool!r} unknown; expected mean or keypoints")
+        if not 1 <= self.action_steps <= self.horizon:
+            raise ValueError(f"action_steps {self.action_steps} outside 1..horizon ({self.horizon})")
+
+    @property
+    def uses_sensors(self) -> bool:
+        return self.obs == "vision+sensors"
+
+
+PRESETS = {
+    # The paper's numbers: DiT-style policy, ResNet-18-GN per camera at 224 px, batch 64, 1000 epochs.
+    "paper": PolicyConfig(),
+    # Sized for a 2-core CPU (README lists every deviation).
+    "quick": PolicyConfig(image_size=64, image_encoder="cnn", image_pool="keypoints", random_shift=4, hidden=128,
+                          heads=4, ff=512, layers=3, epochs=12, lr=1e-3, betas=(0.9, 0.999), warmup_steps=200,
+                          noise_per_obs=4, sensor_preset="quick"),
+}
+
+
+def config_to_json(cfg: PolicyConfig) -> dict:
+    return asdict(cfg)
+
+
+def config_from_json(data: dict) -> PolicyConfig:
+    return PolicyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+
+# --- image encoders ----------------------------------------------------------------------------
+
+class SpatialKeypoints(nn.Module):
+    """[B, C, H, W] -> [B, 2K]: the expected image coordinates of K learned feature maps
+    (spatial softmax): image features as positions, which suits locating an object."""
+
+    def __init__(self, channels: int, keypoints: int = 32):
+        super().__init__()
+        self.conv = nn.Conv2d(channels, keypoints, 1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b, _, h, w = x.shape
+        attn = torch.softmax(self.conv(x).flatten(2), dim=-1)                   # [B, K, HW]
+        ys = torch.linspace(-1, 1, h, device=x.device, dtype=attn.dtype)
+        xs = torch.linspace(-1, 1, w, device=x.device, dtype=attn.dtype)
+        grid = torch.stack(torch.meshgrid(ys, xs, indexing="ij"), -1).reshape(h * w, 2)
+        return (attn @ grid).reshape(b, -1)
+
+
+class SmallCNN(nn.Module):
+    """Four 3x3 convolutions with GroupNorm: [B, 3, S, S] -> [B, 128, S/8, S/8]."""
+
+    def __init__(self, widths=(32, 64, 128, 128)):
+        super().__init__()
+        layers, cin = [], 3
+        for k, w in enumerate(widths):
+            layers += [nn.Conv2d(cin, w, 3, 2 if k < 3 else 1, 1, bias=False), nn.GroupNorm(8, w), nn.ReLU(inplace=True)]
+            cin = w
+        self.net = nn.Sequential(*layers)
+        self.out_dim = cin
+
+    def forward(self, x):
+        return self.net(x)
+
+
+class CameraEncoder(nn.Module):
+    """uint8 [B, S, S, 3] -> one [B, hidden] token."""
+
+    def __init__(self, cfg: PolicyConfig):
+        super().__init__()
+        self.backbone = ResNet18GN() if cfg.image_encoder == "resnet18" else SmallCNN()
+        width = self.backbone.out_dim
+        self.pool = SpatialKeypoints(width) if cfg.image_pool == "keypoints" else None
+        self.project = nn.Linear(64 if self.pool is not None else width, cfg.hidden)
+        self.register_buffer("mean", IMAGENET_MEAN.clone(), persistent=False)
+        self.register_buffer("std", IMAGENET_STD.clone(), persistent=False)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        x = (images.permute(0, 3, 1, 2).float() / 255.0 - self.mean) / self.std
+        if isinstance(self.backbone, ResNet18GN):
+            features = self.backbone.feature_map(x)
+        else:
+            features = self.backbone(x)
+        pooled = self.pool(features) if self.pool is not None else features.mean(dim=(2, 3))
+        return self.project(pooled)
+
+
+def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
+    """[B, S, S, 3] uint8: each image shifted by up to `pad` pixels (edge-replicated), as DrQ and
+    Diffusion Policy's crops do, so 50 demonstrations do not pin the policy to exact pixels."""
+    if pad <= 0:
+        return images
+    b, s = images.shape[0], images.shape[1]
+    x = nn.functional.pad(images.permute(0, 3, 1, 2).float(), (pad,) * 4, mode="replicate")
+    offsets = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator)
+    out = torch.stack([x[i, :, dy:dy + s, dx:dx + s] for i, (dy, dx) in enumerate(offsets.tolist())])
+    return out.permute(0, 2, 3, 1).to(images.dtype)
+
+
+# --- observation tokenizer and encoder ---------------------------------------------------------
+
+class ObservationEncoder(nn.Module):
+    """Tokens (one per camera, one for q_t, one per fingertip modality) -> a self-attention stack;
+    returns the mean of every layer's output, the condition of the matching decoder block."""
+
+    def __init__(self, cfg: PolicyConfig, state_dim: int, sensors: dict[str, SensorEncoderConfig]):
+        super().__init__()
+        self.cameras = nn.ModuleDict({c: CameraEncoder(cfg) for c in cfg.cameras})
+        self.state = nn.Sequential(nn.Dropout(cfg.dropout), nn.Linear(state_dim, cfg.hidden))
+        self.sensors = nn.ModuleDict({m: SensorEncoder(sc) for m, sc in sensors.items()})
+        self.sensor_project = nn.ModuleDict({m: nn.Linear(sc.embed, cfg.hidden) for m, sc in sensors.items()})
+        n_tokens = len(cfg.cameras) + 1 + len(sensors)
+        self.token_type = nn.Parameter(torch.randn(n_tokens, cfg.hidden) * 0.02)
+        self.layers = nn.ModuleList(
+            nn.TransformerEncoderLayer(cfg.hidden, cfg.heads, cfg.ff, cfg.dropout, activation="gelu",
+                                       batch_first=True, norm_first=True) for _ in range(cfg.layers))
+
+    def forward(self, obs: dict) -> list[torch.Tensor]:
+        tokens = [enc(obs["images"][c]) for c, enc in self.cameras.items()]
+        tokens.append(self.state(obs["state"]))
+        tokens += [self.sensor_project[m](enc(obs[m])) for m, enc in self.sensors.items()]
+        x = torch.stack(tokens, dim=1) + self.token_type
+        conds = []
+        for layer in self.layers:
+            x = layer(x)
+            conds.append(x.mean(dim=1))
+        return conds
+
+
+# --- noise-prediction network ------------------------------------------------------------------
+
+def timestep_embedding(t: torch.Tensor, dim: int = 256) -> torch.Tensor:
+    half = dim // 2
+    freqs = torch.exp(-math.log(10000.0) * torch.arange(half, device=t.device, dtype=torch.float32) / half)
+    args = t.float()[:, None] * freqs[None]
+    return torch.cat([torch.cos(args), torch.sin(args)], dim=-1)
+
+
+def modulate(x: torch.Tensor, shift: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    return x * (1 + scale[:, None]) + shift[:, None]
+
+
+class DecoderBlock(nn.Module):
+    """Self-attention + MLP over the action tokens, both modulated by adaptive LayerNorm from the
+    condition vector; the gates start at zero, so the block starts as the identity."""
+
+    def __init__(self, cfg: PolicyConfig):
+        super().__init__()
+        d = cfg.hidden
+        self.norm1 = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
+        self.attn = nn.MultiheadAttention(d, cfg.heads, dropout=cfg.dropout, batch_first=True)
+        self.norm2 = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
+        self.mlp = nn.Sequential(nn.Linear(d, cfg.ff), nn.GELU(), nn.Dropout(cfg.dropout), nn.Linear(cfg.ff, d))
+        self.ada = nn.Sequential(nn.SiLU(), nn.Linear(d, 6 * d))
+        nn.init.zeros_(self.ada[1].weight)
+        nn.init.zeros_(self.ada[1].bias)
+
+    def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
+        shift1, scale1, gate1, shift2, scale2, gate2 = self.ada(c).chunk(6, dim=-1)
+        h = modulate(self.norm1(x), shift1, scale1)
+        x = x + gate1[:, None] * self.attn(h, h, h, need_weights=False)[0]
+        return x + gate2[:, None] * self.mlp(modulate(self.norm2(x), shift2, scale2))
+
+
+class NoiseNet(nn.Module):
+    """(noisy normalised actions [B, H, A], diffusion step [B], conditions) -> ε [B, H, A]."""
+
+    def __init__(self, cfg: PolicyConfig, action_dim: int):
+        super().__init__()
+        d = cfg.hidden
+        self.action_in = nn.Sequential(nn.Linear(action_dim, d), nn.GELU(), nn.Linear(d, d))
+        self.positions = nn.Parameter(torch.randn(cfg.horizon, d) * 0.02)
+        self.time = nn.Sequential(nn.Linear(256, d), nn.SiLU(), nn.Linear(d, d))
+        self.blocks = nn.ModuleList(DecoderBlock(cfg) for _ in range(cfg.layers))
+        self.final_norm = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
+        self.final_ada = nn.Sequential(nn.SiLU(), nn.Linear(d, 2 * d))
+        self.out = nn.Linear(d, action_dim)
+        for layer in (self.final_ada[1], self.out):
+            nn.init.zeros_(layer.weight)
+            nn.init.zeros_(layer.bias)
+
+    def forward(self, actions: torch.Tensor, t: torch.Tensor, conds: list[torch.Tensor]) -> torch.Tensor:
+        temb = self.time(timestep_embedding(t))
+        x = self.action_in(actions) + self.positions
+        for block, c in zip(self.blocks, conds):
+            x = block(x, c + temb)
+        shift, scale = self.final_ada(conds[-1] + temb).chunk(2, dim=-1)
+        return self.out(modulate(self.final_norm(x), shift, scale))
+
+
+# --- the policy --------------------------------------------------------------------------------
+
+@dataclass
+class PolicyShapes:
+    """What the data fixes: dimensions and the sensor encoders' architecture."""
+    state_dim: int
+    action_dim: int
+    sensors: dict[str, SensorEncoderConfig] = field(default_factory=dict)   # empty for obs = vision
+
+
+def schedulers(cfg: PolicyConfig):
+    """diffusers' DDPM (training) and DDIM (sampling) with the same squared-cosine betas.
+    'trailing' spacing makes the 8 DDIM steps start at t = 99, the noisiest step seen in
+    training, rather than at 84 with the default 'leading' spacing."""
+    from diffusers import DDIMScheduler, DDPMScheduler
+
+    common = dict(num_train_timesteps=cfg.train_timesteps, beta_schedule="squaredcos_cap_v2", clip_sample=True,
+                  prediction_type="epsilon")
+    ddim = DDIMScheduler(**common, timestep_spacing="trailing")
+    ddim.set_timesteps(cfg.inference_steps)
+    return DDPMScheduler(**common), ddim
+
+
+class DiffusionPolicy(nn.Module):
+    """obs (raw units) -> a chunk of `horizon` actions (raw units). See the module docstring."""
+
+    def __init__(self, cfg: PolicyConfig, shapes: PolicyShapes):
+        super().__init__()
+        self.cfg, self.shapes = cfg, shapes
+        self.encoder = ObservationEncoder(cfg, shapes.state_dim, shapes.sensors)
+        self.noise_net = NoiseNet(cfg, shapes.action_dim)
+        self.register_buffer("state_mean", torch.zeros(shapes.state_dim))
+        self.register_buffer("state_std", torch.ones(shapes.state_dim))
+        self.register_buffer("action_low", -torch.ones(shapes.action_dim))
+        self.register_buffer("action_high", torch.ones(shapes.action_dim))
+        for m, sc in shapes.sensors.items():
+            self.register_buffer(f"{m}_mean", torch.zeros(sc.channels))
+            self.register_buffer(f"{m}_std", torch.ones(sc.channels))
+        self.train_scheduler, self.sample_scheduler = schedulers(cfg)
+
+    # normalisation
+    def normalize_obs(self, obs: dict) -> dict:
+        out = {"images": obs["images"], "state": (obs["state"] - self.state_mean) / self.state_std}
+        for m in self.shapes.sensors:
+            out[m] = (obs[m] - getattr(self, f"{m}_mean")) / getattr(self, f"{m}_std")
+        return out
+
+    def normalize_actions(self, a: torch.Tensor) -> torch.Tensor:
+        return 2 * (a - self.action_low) / (self.action_high - self.action_low) - 1
+
+    def unnormalize_actions(self, a: torch.Tensor) -> torch.Tensor:
+        return (a + 1) / 2 * (self.action_high - self.action_low) + self.action_low
+
+    # training
+    def loss(self, obs: dict, actions: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
+        """ε-prediction MSE; `noise_per_obs` noise draws share one observation encoding."""
+        conds = self.encoder(self.normalize_obs(obs))
+        k = self.cfg.noise_per_obs
+        x0 = self.normalize_actions(actions).repeat_interleave(k, 0)
+        conds = [c.repeat_interleave(k, 0) for c in conds]
+        noise = torch.randn(x0.shape, generator=generator, device="cpu").to(x0.device)
+        t = torch.randint(0, self.cfg.train_timesteps, (x0.shape[0],), generator=generator, device="cpu").to(x0.device)
+        noisy = self.train_scheduler.add_noise(x0, noise, t)
+        return nn.functional.mse_loss(self.noise_net(noisy, t, conds), noise)
+
+    # inference
+    @torch.no_grad()
+    def predict_chunk(self, obs: dict, generator: torch.Generator | None = None) -> torch.Tensor:
+        """[B, horizon, A] actions in raw units, by `inference_steps` DDIM steps from noise."""
+        conds = self.encoder(self.normalize_obs(obs))
+        b = conds[0].shape[0]
+        x = torch.randn((b, self.cfg.horizon, self.shapes.action_dim), generator=generator, device="cpu")
+        x = x.to(conds[0].device)
+        sched = self.sample_scheduler
+        for t in sched.timesteps:
+            eps = self.noise_net(x, t.expand(b).to(x.device), conds)
+            x = sched.step(eps, t, x).prev_sample
+        return self.unnormalize_actions(x.clamp(-1, 1))
+
+
+class EMA:
+    """Exponential moving average of a module's weights; decay 1 - (1 + step)^-power, capped,
+    so that the average follows the early, fast-changing weights closely (as Diffusion Policy's)."""
+
+    def __init__(self, model: nn.Module, power: float, max_decay: float):
+        self.power, self.max_decay, self.step = power, max_decay, 0
+        self.shadow = {k: v.detach().clone().float() for k, v in model.state_dict().items()}
+
+    def decay(self) -> float:
+        return min(self.max_decay, max(0.0, 1 - (1 + self.step) ** -self.power))
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        self.step += 1
+        d = self.decay()
+        for k, v in model.state_dict().items():
+            if v.dtype.is_floating_point:
+                self.shadow[k].mul_(d).add_(v.detach().float(), alpha=1 - d)
+            else:
+                self.shadow[k].copy_(v)

@@ -1,0 +1,462 @@
+"""`workbench train`: a diffusion policy from a dataset of episode bags.
+
+    dataset ─► PolicyData (every control step: images, q_t, L-sample sensor histories, the
+               16-action chunk a_t..a_{t+15}, the last action repeated past the episode's end)
+            ─► DiffusionPolicy (sensor encoders from a pretraining run, or random) ─► RUN/
+
+One code path for every condition of the paper; a condition is a config:
+
+    --obs vision                          cameras + q_t                      "vision only"
+    --obs vision+sensors --no-encoders    + fingertip tokens, random g_m     "no pretraining"
+    --obs vision+sensors --encoders RUN   + the run's g_m and normaliser     PROPRA / image / image-pair
+
+RUN/ holds weights-only checkpoints (policy.safetensors raw, policy_ema.safetensors for
+evaluation), train_state.pt (optimiser, LR schedule, EMA step; loaded with weights_only=True),
+config.json (everything needed to rebuild the policy), curve.json and curve.png.
+
+Determinism and resumption: every epoch's sample order, diffusion noise, augmentation and
+dropout draw from streams seeded by (seed, epoch), and a checkpoint is written after every
+epoch, so `--resume` continues from the last one and ends where an uninterrupted run would.
+The loop is one function over plain tensors; for several GPUs it would take a
+DistributedSampler-style split of `order` and a DDP wrapper around `model`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file
+
+from .. import __version__
+from ..data.dataset import Dataset, load_dataset
+from ..errors import WorkbenchError
+from ..fsio import atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json
+from .encoders import SensorEncoderConfig
+from .policy import PRESETS, DiffusionPolicy, EMA, PolicyConfig, PolicyShapes, config_from_json, config_to_json, random_shift
+from .pretrain import CHANNELS, PRESETS as PRETRAIN_PRESETS, build_models, load_encoders
+from .samples import MODALITIES, sensor_histories
+
+RAW, EMA_WEIGHTS, STATE, CONFIG = "policy.safetensors", "policy_ema.safetensors", "train_state.pt", "config.json"
+
+
+@dataclass
+class SensorInput:
+    """How fingertip histories become encoder input: the same for training and rollouts."""
+    history: int                                  # L
+    relative: bool                                # counts relative to the episode's zero point
+    encoders: dict[str, SensorEncoderConfig]
+    channels: dict[str, int]                      # the channels the encoders were (pre)trained on
+    weights: dict[str, dict[str, torch.Tensor]]   # initial encoder weights per modality
+    mean: dict[str, np.ndarray] | None            # normaliser (None: fit on the dataset)
+    std: dict[str, np.ndarray] | None
+    source: dict                                  # what the config records about the encoders
+
+
+def sensor_input(encoders: Path | None, preset: str, seed: int) -> SensorInput:
+    """The pretraining run's encoders and normaliser, or seeded random encoders of the preset's size
+    (the paper's 'no pretraining'). The anchor encoder is never transferred."""
+    if encoders is None:
+        pcfg = PRETRAIN_PRESETS[preset]
+        fresh = build_models(pcfg, "none", 0, seed)
+        return SensorInput(pcfg.history, pcfg.relative, {m: pcfg.sensor_encoder(m) for m in MODALITIES}, dict(CHANNELS),
+                           {m: fresh[m].state_dict() for m in MODALITIES}, None, None,
+                           {"run": None, "method": "none (random initialisation)", "preset": preset})
+    enc = load_encoders(encoders)
+    return SensorInput(enc.config.history, enc.config.relative, {m: enc.config.sensor_encoder(m) for m in MODALITIES},
+                       {m: int(enc.meta.get("channels", CHANNELS)[m]) for m in MODALITIES},
+                       {m: enc.sensors[m].state_dict() for m in MODALITIES},
+                       {m: enc.normalizer.mean[m] for m in MODALITIES}, {m: enc.normalizer.std[m] for m in MODALITIES},
+                       {"run": str(Path(encoders).resolve()), "method": enc.meta.get("method"),
+                        "preset": enc.meta.get("preset"), "seed": enc.meta.get("seed"),
+                        "data": enc.meta.get("data")})
+
+
+@dataclass
+class PolicyData:
+    """Every control step of every episode, flattened; `chunks[i]` indexes a_t..a_{t+H-1}."""
+    images: dict[str, np.ndarray]         # camera -> [N, S, S, 3] uint8
+    state: np.ndarray                     # [N, P]
+    sensors: dict[str, np.ndarray]        # modality -> [N, L, C] float32 (zero-point relative counts)
+    action: np.ndarray                    # [N, A]
+    chunks: np.ndarray                    # [N, H] int
+    episode: np.ndarray                   # [N]
+
+    def __len__(self) -> int:
+        return len(self.state)
+
+    @classmethod
+    def build(cls, ds: Dataset, cfg: PolicyConfig, sensors: SensorInput | None) -> "PolicyData":
+        images = {c: [] for c in cfg.cameras}
+        state, action, chunks, episode = [], [], [], []
+        hist = {m: [] for m in (MODALITIES if sensors else ())}
+        offset = 0
+        for e, ep in enumerate(ds.episodes):
+            for c in cfg.cameras:
+                if c not in ep.images:
+                    raise WorkbenchError(f"{ds.root}/{ep.name}: no {c} camera images; the policy needs "
+                                         f"{', '.join(cfg.cameras)}")
+                images[c].append(ep.images[c])
+            state.append(ep.state)
+            action.append(ep.action)
+            t = np.arange(ep.length)
+            chunks.append(offset + np.minimum(t[:, None] + np.arange(cfg.horizon)[None], ep.length - 1))
+            episode.append(np.full(ep.length, e))
+            for m in hist:
+                hist[m].append(sensor_histories(ep, m, sensors.history, sensors.relative))
+            offset += ep.length
+        return cls({c: np.concatenate(v) for c, v in images.items()}, np.concatenate(state).astype(np.float32),
+                   {m: np.concatenate(v) for m, v in hist.items()}, np.concatenate(action).astype(np.float32),
+                   np.concatenate(chunks), np.concatenate(episode))
+
+    def batch(self, idx: np.ndarray, device: torch.device, shift: int = 0,
+              generator: torch.Generator | None = None) -> tuple[dict, torch.Tensor]:
+        """Observation dict (raw units) and the [B, H, A] action chunks of the samples `idx`."""
+        images = {c: random_shift(torch.from_numpy(v[idx]), shift, generator) if shift else torch.from_numpy(v[idx])
+                  for c, v in self.images.items()}
+        obs = {"images": {c: v.to(device) for c, v in images.items()},
+               "state": torch.from_numpy(self.state[idx]).to(device)}
+        for m, v in self.sensors.items():
+            obs[m] = torch.from_numpy(v[idx]).to(device)
+        return obs, torch.from_numpy(self.action[self.chunks[idx]]).to(device)
+
+
+def build_policy(cfg: PolicyConfig, data: PolicyData, sensors: SensorInput | None, seed: int) -> DiffusionPolicy:
+    """Seeded fresh policy with its normalisers set from the training data (and the encoder run)."""
+    torch.manual_seed(seed)
+    shapes = PolicyShapes(data.state.shape[1], data.action.shape[1], dict(sensors.encoders) if sensors else {})
+    model = DiffusionPolicy(cfg, shapes)
+    with torch.no_grad():
+        model.state_mean.copy_(torch.from_numpy(data.state.mean(0)))
+        model.state_std.copy_(torch.from_numpy(np.maximum(data.state.std(0), 1e-3)))
+        low, high = data.action.min(0), data.action.max(0)
+        pad = np.maximum(1e-2 - (high - low), 0) / 2          # a (nearly) constant dimension keeps a 1 cm / 10 mrad span
+        model.action_low.copy_(torch.from_numpy(low - pad))
+        model.action_high.copy_(torch.from_numpy(high + pad))
+        for m in shapes.sensors:
+            flat = data.sensors[m].reshape(-1, data.sensors[m].shape[-1])
+            mean = sensors.mean[m] if sensors.mean is not None else flat.mean(0)
+            std = sensors.std[m] if sensors.std is not None else np.maximum(flat.std(0), 1.0)
+            getattr(model, f"{m}_mean").copy_(torch.as_tensor(mean, dtype=torch.float32))
+            getattr(model, f"{m}_std").copy_(torch.as_tensor(std, dtype=torch.float32))
+            model.encoder.sensors[m].load_state_dict(sensors.weights[m])
+    return model
+
+
+def shapes_to_json(shapes: PolicyShapes) -> dict:
+    return {"state_dim": shapes.state_dim, "action_dim": shapes.action_dim,
+            "sensors": {m: dataclasses.asdict(sc) for m, sc in shapes.sensors.items()}}
+
+
+def shapes_from_json(data: dict) -> PolicyShapes:
+    return PolicyShapes(data["state_dim"], data["action_dim"],
+                        {m: SensorEncoderConfig(**sc) for m, sc in data["sensors"].items()})
+
+
+def pick_device(name: str | None) -> torch.device:
+    if name in (None, "auto"):
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise WorkbenchError("--device cuda: no CUDA device is available (use --device cpu or auto)")
+    return torch.device(name)
+
+
+def _state_dict(model_or_shadow) -> dict[str, torch.Tensor]:
+    sd = model_or_shadow if isinstance(model_or_shadow, dict) else model_or_shadow.state_dict()
+    return {k: v.detach().to("cpu").clone().contiguous() for k, v in sd.items()}
+
+
+def _lr_lambda(warmup: int, total: int):
+    def f(step: int) -> float:
+        if step < warmup:
+            return (step + 1) / warmup
+        return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, total - warmup))))
+    return f
+
+
+def _epoch_streams(seed: int, epoch: int) -> tuple[np.random.Generator, torch.Generator]:
+    key = np.random.SeedSequence([seed, epoch])
+    torch.manual_seed(int(key.generate_state(1)[0]))          # dropout
+    gen = torch.Generator().manual_seed(int(key.generate_state(2)[1]))
+    return np.random.default_rng(key), gen
+
+
+# --- training ----------------------------------------------------------------------------------
+
+def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "vision+sensors", preset: str = "quick",
+          seed: int = 0, epochs: int | None = None, resume: bool = False, device: str | None = None,
+          rerun: bool = False, rerun_save: Path | None = None, progress: bool = True, on_epoch_end=None,
+          overrides: dict | None = None) -> dict:
+    """Train (or, with `resume`, continue) a policy into `out`; returns a summary.
+    `overrides` replace preset fields (tests use tiny sizes); `on_epoch_end(epoch)` is called
+    after each epoch's checkpoint (tests use it to interrupt)."""
+    if preset not in PRESETS:
+        raise WorkbenchError(f"--preset {preset!r} unknown; expected one of: {', '.join(PRESETS)}")
+    if obs == "vision" and encoders is not None:
+        raise WorkbenchError("--obs vision takes no --encoders: the vision-only policy has no fingertip tokens")
+    out = Path(out)
+    try:
+        changes = {**(overrides or {}), "obs": obs, **({"epochs": epochs} if epochs is not None else {})}
+        cfg = dataclasses.replace(PRESETS[preset], **changes)
+    except ValueError as e:
+        raise WorkbenchError(f"policy config: {e}") from None
+    dev = pick_device(device)
+    previous = _check_resume(out, resume, data, encoders, obs, preset, seed)
+
+    sensors = sensor_input(encoders, cfg.sensor_preset, seed) if cfg.uses_sensors else None
+    ds = load_dataset(data, images=True, image_size=cfg.image_size)
+    if sensors is not None:
+        _check_channels(ds, sensors, encoders)
+    task = _dataset_task(ds)
+    pdata = PolicyData.build(ds, cfg, sensors)
+    model = build_policy(cfg, pdata, sensors, seed).to(dev)
+    steps_per_epoch = math.ceil(len(pdata) / cfg.batch)
+    total_steps = cfg.epochs * steps_per_epoch
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg.warmup_steps, total_steps))
+    ema = EMA(model, cfg.ema_power, cfg.ema_max)
+    start_epoch, curve = 0, {"epochs": [], "steps": []}
+    if previous is not None:
+        start_epoch, curve = _load_checkpoint(out, model, opt, sched, ema, previous, dev)
+
+    first = ds.episodes[0].record
+    meta = {
+        "kind": "workbench policy", "software": f"workbench {__version__}", "preset": preset, "seed": seed,
+        "obs": obs, "policy": config_to_json(cfg), "shapes": shapes_to_json(model.shapes),
+        "task": task, "data": str(Path(data).resolve()),
+        "episodes": [{"name": ep.name, "seed": ep.record.get("seed"), "steps": ep.length} for ep in ds.episodes],
+        "samples": len(pdata), "steps_per_epoch": steps_per_epoch,
+        "render": {"image_size": int(first.get("cameras", {}).get("hand", {}).get("width", cfg.image_size)),
+                   "image_format": _image_format(ds)},
+        "sensors": None if sensors is None else {"history": sensors.history, "relative": sensors.relative,
+                                                 "channels": {m: CHANNELS[m] for m in MODALITIES},
+                                                 "encoders": sensors.source},
+        "normalizers": {k: v.tolist() for k, v in model.state_dict().items()
+                        if k.endswith(("_mean", "_std", "_low", "_high")) and "." not in k},
+        "device": str(dev), "parameters": sum(p.numel() for p in model.parameters()),
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    autocast = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
+    logger = _rerun(rerun, rerun_save)
+    from tqdm import tqdm
+    bar = tqdm(total=total_steps, initial=start_epoch * steps_per_epoch, desc=f"train {obs}", unit="step",
+               disable=not progress, dynamic_ncols=True)
+    epoch, t_start, interrupted = start_epoch, time.perf_counter(), False
+    model.train()
+    try:
+        for epoch in range(start_epoch, cfg.epochs):
+            rng, gen = _epoch_streams(seed, epoch)
+            order = rng.permutation(len(pdata))
+            losses, window = [], []
+            for k in range(0, len(order), cfg.batch):
+                obs_b, act_b = pdata.batch(order[k:k + cfg.batch], dev, cfg.random_shift, gen)
+                with autocast:
+                    loss = model.loss(obs_b, act_b, gen)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                opt.step()
+                sched.step()
+                ema.update(model)
+                losses.append(float(loss.detach()))
+                window.append(losses[-1])
+                step = epoch * steps_per_epoch + k // cfg.batch + 1
+                if len(window) == 25 or k + cfg.batch >= len(order):
+                    curve["steps"].append({"step": step, "loss": float(np.mean(window))})
+                    if logger is not None:
+                        logger.set_time("train_step", sequence=step)
+                        logger.log("train/loss", _rr().Scalars(curve["steps"][-1]["loss"]))
+                    window = []
+                bar.update(1)
+                bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses[-25:]):.4f}")
+            curve["epochs"].append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "lr": sched.get_last_lr()[0]})
+            _save_checkpoint(out, model, opt, sched, ema, {**meta, "epochs_done": epoch + 1,
+                                                           "complete": epoch + 1 == cfg.epochs}, curve)
+            if on_epoch_end is not None:
+                on_epoch_end(epoch + 1)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        bar.close()
+        if logger is not None:
+            logger.flush()
+    epochs_done = curve["epochs"][-1]["epoch"] if curve["epochs"] else 0
+    summary = {"out": str(out), "obs": obs, "task": task, "epochs": epochs_done, "of": cfg.epochs,
+               "samples": len(pdata), "loss": curve["epochs"][-1]["loss"] if curve["epochs"] else None,
+               "seconds": time.perf_counter() - t_start, "interrupted": interrupted, "device": str(dev),
+               "parameters": meta["parameters"]}
+    if interrupted:
+        raise TrainingInterrupted(summary)
+    return summary
+
+
+class TrainingInterrupted(KeyboardInterrupt):
+    """Ctrl-C during training: the last epoch's checkpoint is on disk; `summary` says which."""
+
+    def __init__(self, summary: dict):
+        super().__init__(summary)
+        self.summary = summary
+
+
+def _check_channels(ds: Dataset, sensors: SensorInput, encoders: Path | None) -> None:
+    source = f"--encoders {encoders} was pretrained on" if encoders else "the policy's sensor encoders take"
+    for ep in ds.episodes:
+        for m, c in sensors.channels.items():
+            have = ep.sensors[m][1].shape[1] if m in ep.sensors else 0
+            if have != c:
+                raise WorkbenchError(f"{source} {c} {m} channels; {ds.root}/{ep.name} has {have}")
+
+
+def _dataset_task(ds: Dataset) -> str:
+    tasks = sorted({str(ep.record.get("task")) for ep in ds.episodes})
+    if len(tasks) != 1:
+        raise WorkbenchError(f"dataset {ds.root} mixes tasks {', '.join(tasks)}; a policy is trained on one task")
+    return tasks[0]
+
+
+def _image_format(ds: Dataset) -> str:
+    index = Path(ds.root) / "index.json"
+    try:
+        return json.loads(index.read_text())["settings"]["image_format"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return "jpeg"
+
+
+def _check_resume(out: Path, resume: bool, data: Path, encoders: Path | None, obs: str, preset: str,
+                  seed: int) -> dict | None:
+    """With --resume, the run's config (it must be the same run); without, refuse a folder that
+    already holds a policy run."""
+    cfg_path = out / CONFIG
+    if not resume:
+        if cfg_path.exists():
+            raise WorkbenchError(f"--out {out} already holds a policy run; use --resume to continue it or "
+                                 "another folder")
+        return None
+    if not cfg_path.is_file():
+        raise WorkbenchError(f"--resume: {out} holds no {CONFIG} (no checkpoint to continue from)")
+    meta = read_policy_config(out)
+    asked = {"data": str(Path(data).resolve()), "obs": obs, "preset": preset, "seed": seed,
+             "encoders": str(Path(encoders).resolve()) if encoders else None}
+    had = {"data": meta["data"], "obs": meta["obs"], "preset": meta["preset"], "seed": meta["seed"],
+           "encoders": (meta.get("sensors") or {}).get("encoders", {}).get("run")}
+    for key in asked:
+        if asked[key] != had[key]:
+            raise WorkbenchError(f"--resume: {out} was trained with {key} {had[key]!r}, asked for {asked[key]!r}")
+    return meta
+
+
+def _save_checkpoint(out: Path, model, opt, sched, ema: EMA, meta: dict, curve: dict) -> None:
+    """Weights, training state, then the config that names them last: a config on disk always
+    describes the weights beside it."""
+    atomic_save_safetensors(out / RAW, _state_dict(model))
+    atomic_save_safetensors(out / EMA_WEIGHTS, _state_dict(ema.shadow))
+    state = {"optimizer": opt.state_dict(), "lr_schedule": sched.state_dict(), "ema_step": ema.step,
+             "epochs_done": meta["epochs_done"]}
+    atomic_write(out / STATE, lambda tmp: torch.save(state, tmp))
+    atomic_write_json(out / "curve.json", curve)
+    _plot_curve(out, curve)
+    atomic_write_json(out / CONFIG, meta)
+
+
+def _load_checkpoint(out: Path, model, opt, sched, ema: EMA, meta: dict, dev) -> tuple[int, dict]:
+    try:
+        model.load_state_dict(load_file(str(out / RAW), device=str(dev)))
+        ema.shadow = {k: v.float() for k, v in load_file(str(out / EMA_WEIGHTS)).items()}
+        state = torch.load(out / STATE, map_location=dev, weights_only=True)
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["lr_schedule"])
+        ema.step = int(state["ema_step"])
+        curve = json.loads((out / "curve.json").read_text())
+    except (OSError, RuntimeError, KeyError, ValueError) as e:
+        raise WorkbenchError(f"--resume: the checkpoint in {out} cannot be loaded ({type(e).__name__}: {e})") from None
+    if state["epochs_done"] != meta["epochs_done"]:
+        raise WorkbenchError(f"--resume: {out}/{STATE} is of epoch {state['epochs_done']}, {CONFIG} of epoch "
+                             f"{meta['epochs_done']}")
+    return int(meta["epochs_done"]), curve
+
+
+def _plot_curve(out: Path, curve: dict) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.plot([c["step"] for c in curve["steps"]], [c["loss"] for c in curve["steps"]], label="train (25-step mean)")
+    ax.set_yscale("log")
+    ax.set_xlabel("optimiser step")
+    ax.set_ylabel("ε-prediction MSE")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    atomic_savefig(out / "curve.png", fig, dpi=100)
+    plt.close(fig)
+
+
+def _rr():
+    import rerun as rr
+    return rr
+
+
+def _rerun(spawn: bool, save: Path | None):
+    if not spawn and save is None:
+        return None
+    rr = _rr()
+    rec = rr.RecordingStream("workbench-train")
+    if save is not None:
+        rec.save(str(save))
+    if spawn:
+        rec.spawn()
+    return rec
+
+
+# --- loading -----------------------------------------------------------------------------------
+
+def read_policy_config(run: Path) -> dict:
+    path = Path(run) / CONFIG
+    if not path.is_file():
+        raise WorkbenchError(f"--policy {run}: no {CONFIG} (expected the folder of a `workbench train` run)")
+    try:
+        meta = json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as e:
+        raise WorkbenchError(f"{path}: not valid JSON ({e})") from None
+    if not isinstance(meta, dict) or meta.get("kind") != "workbench policy":
+        raise WorkbenchError(f"--policy {run}: {CONFIG} is not a policy run's (a `workbench pretrain` run? "
+                             "expected the folder of a `workbench train` run)")
+    missing = [k for k in ("policy", "shapes", "task", "episodes", "render", "epochs_done", "obs") if k not in meta]
+    if missing:
+        raise WorkbenchError(f"{path}: lacks {', '.join(missing)}")
+    return meta
+
+
+@dataclass
+class TrainedPolicy:
+    run: Path
+    meta: dict
+    model: DiffusionPolicy
+
+    @property
+    def config(self) -> PolicyConfig:
+        return self.model.cfg
+
+    @property
+    def train_seeds(self) -> set[int]:
+        return {int(e["seed"]) for e in self.meta["episodes"] if e.get("seed") is not None}
+
+
+def load_policy(run: Path, weights: str = EMA_WEIGHTS, device: str = "cpu") -> TrainedPolicy:
+    """A trained policy with its EMA weights (by default), in eval mode."""
+    run = Path(run)
+    meta = read_policy_config(run)
+    if not (run / weights).is_file():
+        raise WorkbenchError(f"--policy {run}: no {weights} (the run has no checkpoint yet)")
+    try:
+        model = DiffusionPolicy(config_from_json(meta["policy"]), shapes_from_json(meta["shapes"]))
+        model.load_state_dict(load_file(str(run / weights)))
+    except (TypeError, ValueError, KeyError, RuntimeError, OSError) as e:
+        raise WorkbenchError(f"--policy {run}: {weights} does not fit {CONFIG} ({type(e).__name__}: "
+                             f"{str(e).splitlines()[0]})") from None
+    return TrainedPolicy(run, meta, model.to(device).eval())
