@@ -4,18 +4,21 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .data.dataset import episode_dirs, load_dataset
+from .data.dataset import find_bags, load_dataset
 from .errors import WorkbenchError
 from .rerun_log import RerunLogger, log_recorded_episode
 
 
 def replay(root: Path, episode: int | None = None, spawn: bool = True, save: Path | None = None) -> int:
-    """Returns the number of episodes logged."""
-    dirs = episode_dirs(root)
-    if episode is not None and not 0 <= episode < len(dirs):
-        raise WorkbenchError(f"--episode {episode} out of range: {root} holds episodes 0..{len(dirs) - 1}")
-    ds = load_dataset(root, images=True)
-    chosen = list(enumerate(ds.episodes)) if episode is None else [(episode, ds.episodes[episode])]
+    """Log every episode of `root` (a folder of bags or one bag), or only the `episode`-th in
+    name order. Returns the number of episodes logged."""
+    bags = find_bags(root)
+    if episode is not None and not 0 <= episode < len(bags):
+        raise WorkbenchError(f"--episode {episode} out of range: {root} holds episodes 0..{len(bags) - 1}")
+    if episode is None:
+        chosen = list(enumerate(load_dataset(root, images=True).episodes))
+    else:
+        chosen = [(episode, load_dataset(bags[episode], images=True).episodes[0])]
     logger = RerunLogger(spawn=spawn and save is None, save=save)
     try:
         for k, ep in chosen:

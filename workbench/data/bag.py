@@ -1,8 +1,19 @@
-"""One episode as one rosbag2 (MCAP storage), written and read with `rosbags` (no ROS needed).
+"""One episode as one rosbag2, written (MCAP storage) and read (MCAP or sqlite3) with `rosbags`.
 
-Topics, types and rates are the project's bag contract (see the README). Log times are simulation
-time in nanoseconds from the episode's start. Control step t is logged at round(t * 1e9 / 30) ns;
+Topics, types and rates are the project's bag contract (see the README). The writer logs
+simulation time in nanoseconds from the episode's start: control step t at round(t * 1e9 / 30),
 each 100 Hz sensor sample at its own time.
+
+The reader takes bags as a robot records them too (`ros2 bag record`: any folder name, sqlite3
+or MCAP, wall-clock log times, other topics beside the contract's):
+
+- topics outside the contract are ignored;
+- every time is made relative to the episode start, the log time of the first /robot_state
+  message (so sensor samples logged before it have negative times);
+- /robot_state defines the control steps and /action pairs one-to-one with it; /joint_states
+  and the cameras may run at their own rates: each step takes the latest message at or before it;
+- a bag without /episode (a robot's recorder need not publish one) reads with task, seed,
+  device and success unknown (None), rates measured, no calibration.
 """
 
 from __future__ import annotations
@@ -122,13 +133,14 @@ class BagWriter:
 class EpisodeData:
     """Everything one bag holds, as arrays. T = control steps, N = sensor samples."""
     path: Path
-    record: dict                                   # the /episode JSON
-    step_ns: np.ndarray                            # [T] log time of each control step
+    record: dict                                   # the /episode JSON (or what is known without it)
+    step_ns: np.ndarray                            # [T] time of each control step, from the episode start
     state: np.ndarray                              # [T, 8] q_t
     action: np.ndarray                             # [T, A] a_t
     joints: np.ndarray                             # [T, J] measured joint positions
     joint_names: list[str]
     sensors: dict[str, tuple[np.ndarray, np.ndarray]]   # modality -> (times ns [N], counts [N, C])
+    image_sizes: dict[str, tuple[int, int]]        # camera -> (height, width) of its images
     images: dict[str, np.ndarray] = field(default_factory=dict)   # camera -> [T, H, W, 3] (if decoded)
 
     @property
@@ -136,8 +148,43 @@ class EpisodeData:
         return len(self.step_ns)
 
 
+def rate_hz(times_ns: np.ndarray) -> int | None:
+    """A stream's rate to the nearest Hz, from its median interval (robust to a few late messages)."""
+    if len(times_ns) < 2:
+        return None
+    return int(round(1e9 / float(np.median(np.diff(times_ns)))))
+
+
+def bag_storage(path: Path) -> str:
+    """The storage plugin a bag's metadata.yaml names ("mcap", "sqlite3", ...)."""
+    for line in (Path(path) / "metadata.yaml").read_text(errors="replace").splitlines():
+        key, _, value = line.strip().partition(":")
+        if key == "storage_identifier":
+            return value.strip().strip("'\"")
+    return "unknown"
+
+
+def bag_topics(path: Path) -> dict[str, int]:
+    """Every topic of a bag with its message count, contract or not (for `workbench info`)."""
+    try:
+        with Reader(path) as reader:
+            counts: dict[str, int] = {}
+            for c in reader.connections:
+                counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
+            return counts
+    except Exception as e:   # noqa: BLE001 - rosbags raises several types for broken files
+        raise WorkbenchError(f"bag {path}: cannot be opened ({type(e).__name__}: {e})") from None
+
+
+def _latest_at(times_ns: np.ndarray, step_ns: np.ndarray) -> np.ndarray:
+    """Index of the latest message at or before each step (the first one for steps before it)."""
+    return np.clip(np.searchsorted(times_ns, step_ns, side="right") - 1, 0, None)
+
+
 def read_bag(path: Path, images: bool = True) -> EpisodeData:
-    """Read one episode bag; any problem is a WorkbenchError naming the bag and what is wrong."""
+    """Read one episode bag; any problem is a WorkbenchError naming the bag and what is wrong.
+
+    Without `images` only each camera's first image is decoded, for its size."""
     path = Path(path)
     where = f"bag {path}"
     if not (path / "metadata.yaml").is_file():
@@ -148,42 +195,45 @@ def read_bag(path: Path, images: bool = True) -> EpisodeData:
     except Exception as e:   # noqa: BLE001 - rosbags raises several types for broken files
         raise WorkbenchError(f"{where}: cannot be opened ({type(e).__name__}: {e})") from None
     try:
-        topics = {c.topic: c.msgtype for c in reader.connections}
-        for topic in ("/robot_state", "/action", "/joint_states", "/episode", *SENSOR_TOPICS.values()):
-            if topic not in topics:
+        ours = [c for c in reader.connections if c.topic in TOPICS]       # /tf, /rosout, ... are ignored
+        for c in ours:
+            if c.msgtype != TOPICS[c.topic]:
+                raise WorkbenchError(f"{where}: topic {c.topic} has type {c.msgtype}, expected {TOPICS[c.topic]}")
+        present = {c.topic for c in ours}
+        for topic in ("/robot_state", "/action", "/joint_states", *SENSOR_TOPICS.values()):
+            if topic not in present:
                 raise WorkbenchError(f"{where}: missing topic {topic}")
-            if topics[topic] != TOPICS[topic]:
-                raise WorkbenchError(f"{where}: topic {topic} has type {topics[topic]}, expected {TOPICS[topic]}")
-        wanted = [c for c in reader.connections if images or "/camera/" not in c.topic]
-        series: dict[str, list] = {t: [] for t in topics}
+        series: dict[str, list] = {t: [] for t in TOPICS}
         try:
-            for conn, ns, raw in reader.messages(connections=wanted):
+            for conn, ns, raw in reader.messages(connections=[c for c in ours if images or "/camera/" not in c.topic]):
                 series[conn.topic].append((ns, TYPESTORE.deserialize_cdr(raw, conn.msgtype)))
-        except WorkbenchError:
-            raise
+            if not images:
+                for c in ours:
+                    if "/camera/" in c.topic and c.msgcount and not series[c.topic]:
+                        ns, raw = next(reader.messages(connections=[c]))[1:]
+                        series[c.topic].append((ns, TYPESTORE.deserialize_cdr(raw, c.msgtype)))
         except Exception as e:   # noqa: BLE001
             raise WorkbenchError(f"{where}: truncated or corrupt ({type(e).__name__}: {e})") from None
     finally:
         reader.close()
 
-    if not series["/episode"]:
-        raise WorkbenchError(f"{where}: no /episode record (the recording did not finish)")
-    try:
-        record = json.loads(series["/episode"][-1][1].data)
-    except json.JSONDecodeError as e:
-        raise WorkbenchError(f"{where}: /episode is not JSON ({e})") from None
     steps = series["/robot_state"]
     if not steps:
         raise WorkbenchError(f"{where}: /robot_state has no messages")
-    if not (len(series["/action"]) == len(series["/joint_states"]) == len(steps)):
-        raise WorkbenchError(f"{where}: /robot_state, /action and /joint_states have {len(steps)}, "
-                             f"{len(series['/action'])} and {len(series['/joint_states'])} messages; expected equal counts")
-    step_ns = np.array([ns for ns, _ in steps], dtype=np.int64)
+    if len(series["/action"]) != len(steps):
+        raise WorkbenchError(f"{where}: /robot_state and /action have {len(steps)} and {len(series['/action'])} "
+                             "messages; expected one action per control step")
+    origin = steps[0][0]                           # the episode start: wall-clock or simulation time alike
+    step_ns = np.array([ns for ns, _ in steps], dtype=np.int64) - origin
     state = np.stack([m.data for _, m in steps]).astype(np.float32)
     if state.shape[1] != 8:
         raise WorkbenchError(f"{where}: /robot_state carries {state.shape[1]} values, expected 8")
     action = np.stack([m.data for _, m in series["/action"]]).astype(np.float32)
-    joints = np.stack([m.position for _, m in series["/joint_states"]])
+    joint_msgs = series["/joint_states"]
+    if not joint_msgs:
+        raise WorkbenchError(f"{where}: /joint_states has no messages")
+    joint_idx = _latest_at(np.array([ns for ns, _ in joint_msgs], dtype=np.int64) - origin, step_ns)
+    joints = np.stack([joint_msgs[i][1].position for i in joint_idx])
     sensors = {}
     for modality, topic in SENSOR_TOPICS.items():
         msgs = series[topic]
@@ -192,19 +242,40 @@ def read_bag(path: Path, images: bool = True) -> EpisodeData:
         counts = {len(m.data) for _, m in msgs}
         if len(counts) != 1:
             raise WorkbenchError(f"{where}: {topic} messages have differing channel counts {sorted(counts)}")
-        sensors[modality] = (np.array([ns for ns, _ in msgs], dtype=np.int64),
+        sensors[modality] = (np.array([ns for ns, _ in msgs], dtype=np.int64) - origin,
                              np.stack([m.data for _, m in msgs]).astype(np.uint16))
-    decoded = {}
-    if images:
-        for cam, topic in CAMERA_TOPICS.items():
-            msgs = series.get(topic, [])
-            if not msgs:
-                continue
-            if len(msgs) != len(steps):
-                raise WorkbenchError(f"{where}: {topic} has {len(msgs)} images for {len(steps)} steps")
-            try:
-                decoded[cam] = np.stack([decode_image(m.data) for _, m in msgs])
-            except Exception as e:   # noqa: BLE001
-                raise WorkbenchError(f"{where}: {topic} holds an undecodable image ({e})") from None
+
+    if series["/episode"]:
+        try:
+            record = json.loads(series["/episode"][-1][1].data)
+        except json.JSONDecodeError as e:
+            raise WorkbenchError(f"{where}: /episode is not JSON ({e})") from None
+        for modality, topic in SENSOR_TOPICS.items():
+            resting = record.get("calibration", {}).get(modality, {}).get("resting")
+            channels = sensors[modality][1].shape[1]
+            if resting is not None and len(resting) != channels:
+                raise WorkbenchError(f"{where}: {topic} carries {channels} channels but its /episode record "
+                                     f"calibrates {len(resting)} {modality} channels")
+    else:
+        record = {"task": None, "seed": None, "device": None, "success": None, "steps": len(steps),
+                  "rates": {"control_hz": rate_hz(step_ns), "sensor_hz": rate_hz(sensors["tactile"][0])},
+                  "note": "no /episode in the bag: task, seed, device, success and calibration unknown"}
+
+    decoded, sizes = {}, {}
+    for cam, topic in CAMERA_TOPICS.items():
+        msgs = series[topic]
+        if not msgs:
+            continue
+        try:
+            if images:
+                idx = _latest_at(np.array([ns for ns, _ in msgs], dtype=np.int64) - origin, step_ns)
+                frames = {i: decode_image(msgs[i][1].data) for i in np.unique(idx)}
+                decoded[cam] = np.stack([frames[i] for i in idx])
+                sizes[cam] = decoded[cam].shape[1:3]
+            else:
+                sizes[cam] = decode_image(msgs[0][1].data).shape[:2]
+        except Exception as e:   # noqa: BLE001
+            raise WorkbenchError(f"{where}: {topic} holds an undecodable image ({e})") from None
     return EpisodeData(path=path, record=record, step_ns=step_ns, state=state, action=action, joints=joints,
-                       joint_names=list(series["/joint_states"][0][1].name), sensors=sensors, images=decoded)
+                       joint_names=list(joint_msgs[0][1].name), sensors=sensors,
+                       image_sizes={c: tuple(int(v) for v in hw) for c, hw in sizes.items()}, images=decoded)

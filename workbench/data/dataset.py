@@ -9,6 +9,10 @@
 
 An episode folder appears only by an atomic rename after its bag is closed, so a crash or Ctrl-C
 loses at most the episode in progress.
+
+Reading takes more than this layout: any folder of rosbag2 bags (a bag folder is a folder with a
+metadata.yaml, whatever its name, e.g. `ros2 bag record`'s `rosbag2_2026_12_14-16_12_00`), or
+one bag folder on its own; see `find_bags`.
 """
 
 from __future__ import annotations
@@ -16,22 +20,43 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import sys
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import WorkbenchError
-from ..fsio import atomic_write_json
+from ..fsio import atomic_write, atomic_write_json
 from ..phases import contact_onset, phase_labels
-from .bag import EpisodeData, read_bag
+from .bag import CAMERA_TOPICS, EpisodeData, bag_storage, rate_hz, read_bag
 
 INDEX = "index.json"
-CACHE_VERSION = 1
+CACHE_VERSION = 2
 
 
 def episode_dirs(root: Path) -> list[Path]:
+    """The episodes this writer saved (reading takes any bag folders: `find_bags`)."""
     return sorted(p for p in Path(root).glob("episode_*") if p.is_dir())
+
+
+def is_bag(path: Path) -> bool:
+    return (Path(path) / "metadata.yaml").is_file()
+
+
+def find_bags(root: Path) -> list[Path]:
+    """The bags a dataset path stands for: itself if it is a bag folder, else every bag folder
+    directly inside it, any names, sorted by name (so `rosbag2_<date>-<time>` runs in time order)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise WorkbenchError(f"dataset folder {root} does not exist")
+    if is_bag(root):
+        return [root]
+    bags = sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".") and is_bag(p))
+    if not bags:
+        raise WorkbenchError(f"{root} is no rosbag2 bag and holds none (a bag is a folder with a metadata.yaml)")
+    return bags
 
 
 def summarize(name: str, record: dict) -> dict:
@@ -124,8 +149,8 @@ class DatasetWriter:
 
 @dataclass
 class Episode:
-    """Training arrays of one episode (T control steps)."""
-    name: str
+    """Training arrays of one episode (T control steps); times in ns from the episode start."""
+    path: Path                             # its bag folder
     record: dict
     state: np.ndarray                      # [T, 8] q_t
     action: np.ndarray                     # [T, A] a_t
@@ -133,6 +158,11 @@ class Episode:
     step_ns: np.ndarray                    # [T]
     sensors: dict[str, tuple[np.ndarray, np.ndarray]]   # modality -> (times ns [N], counts [N, C])
     images: dict[str, np.ndarray]          # camera -> [T, H, W, 3] uint8
+    image_sizes: dict[str, tuple[int, int]]   # camera -> (height, width) as recorded
+
+    @property
+    def name(self) -> str:
+        return self.path.name
 
     @property
     def length(self) -> int:
@@ -185,50 +215,101 @@ def _load_cached(bag: Path, cache: Path, images: bool, image_size: int | None) -
                     sensors = {m: (z[f"sensor_t_{m}"], z[f"sensor_v_{m}"])
                                for m in json.loads(str(z["modalities"]))}
                     cams = {c: z[f"image_{c}"] for c in json.loads(str(z["cameras"]))}
-                    return Episode(bag.name, json.loads(str(z["record"])), z["state"], z["action"], z["joints"],
-                                   z["step_ns"], sensors, cams)
+                    sizes = {c: tuple(hw) for c, hw in json.loads(str(z["image_sizes"])).items()}
+                    return Episode(bag, json.loads(str(z["record"])), z["state"], z["action"], z["joints"],
+                                   z["step_ns"], sensors, cams, sizes)
         except (OSError, KeyError, ValueError):
             pass                                     # unreadable cache: decode the bag again
     data: EpisodeData = read_bag(bag, images=images)
     cams = {c: _resize(v, image_size) if image_size else v for c, v in data.images.items()}
-    cache.mkdir(exist_ok=True)
     arrays = {"key": key, "record": json.dumps(data.record), "state": data.state, "action": data.action,
               "joints": data.joints, "step_ns": data.step_ns, "modalities": json.dumps(list(data.sensors)),
-              "cameras": json.dumps(list(cams))}
+              "cameras": json.dumps(list(cams)), "image_sizes": json.dumps(data.image_sizes)}
     for m, (t, v) in data.sensors.items():
         arrays[f"sensor_t_{m}"], arrays[f"sensor_v_{m}"] = t, v
     for c, v in cams.items():
         arrays[f"image_{c}"] = v
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
-    return Episode(bag.name, data.record, data.state, data.action, data.joints, data.step_ns, data.sensors, cams)
+    try:
+        cache.mkdir(exist_ok=True)
+        atomic_write(path, lambda tmp: _savez(tmp, arrays))
+    except OSError:
+        pass                                         # e.g. a read-only folder of robot bags: no cache
+    return Episode(bag, data.record, data.state, data.action, data.joints, data.step_ns, data.sensors, cams,
+                   data.image_sizes)
+
+
+def _savez(path: Path, arrays: dict) -> None:
+    with open(path, "wb") as f:                      # a file object: np.savez would append .npz to a name
+        np.savez(f, **arrays)
 
 
 @dataclass
 class Dataset:
     root: Path
     episodes: list[Episode]
-    skipped: list[tuple[str, str]]         # (episode folder, reason) of bags that failed to load
+    skipped: list[tuple[str, str]]         # (bag folder name, reason) of bags left out
 
     def __len__(self) -> int:
         return len(self.episodes)
 
+    def describe(self) -> str:
+        """One line: which bags were used (and which were left out)."""
+        names = [ep.name for ep in self.episodes]
+        shown = ", ".join(names) if len(names) <= 4 else f"{names[0]}, {names[1]} … {names[-1]}"
+        storages = ", ".join(sorted({bag_storage(ep.path) for ep in self.episodes}))
+        line = f"{self.root}: {_plural(len(names), 'bag')} ({storages}): {shown}"
+        if self.skipped:
+            line += f"; left out {len(self.skipped)}: {', '.join(n for n, _ in self.skipped)} (`workbench info` says why)"
+        return line
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def episode_layout(ep: Episode) -> dict[str, str]:
+    """What the episodes of one dataset must share: channels and rates, action size, image sizes."""
+    def hz(times: np.ndarray) -> str:
+        rate = rate_hz(times)
+        return "unknown" if rate is None else f"{rate} Hz"
+    out = {"control rate": hz(ep.step_ns), "action size": str(ep.action.shape[1])}
+    for m, (times, counts) in ep.sensors.items():
+        out[f"{m} channels"] = str(counts.shape[1])
+        out[f"{m} rate"] = hz(times)
+    for cam in CAMERA_TOPICS:
+        h, w = ep.image_sizes.get(cam, (0, 0))
+        out[f"{cam} images"] = f"{w}x{h}" if cam in ep.image_sizes else "none"
+    return out
+
+
+def layout_differences(episodes: list[Episode]) -> dict[str, str]:
+    """Episode name -> how it differs from what most episodes share (empty if they all agree)."""
+    layouts = [episode_layout(ep) for ep in episodes]
+    odd: dict[str, list[str]] = {}
+    for key in dict.fromkeys(k for layout in layouts for k in layout):
+        values = [layout.get(key, "none") for layout in layouts]
+        common, n = Counter(values).most_common(1)[0]
+        for ep, value in zip(episodes, values):
+            if value != common:
+                odd.setdefault(ep.name, []).append(f"{key} {value}, not {common} as in {n} of {len(episodes)} episodes")
+    return {name: "; ".join(reasons) for name, reasons in odd.items()}
+
 
 def load_dataset(root: Path, images: bool = True, image_size: int | None = None, skip_bad: bool = False,
-                 expect_channels: dict[str, int] | None = None) -> Dataset:
-    """Read every episode bag of a folder (through the cache). With `skip_bad`, bags that fail to
-    load are left out and listed in `skipped`; otherwise the first bad bag is an error."""
+                 expect_channels: dict[str, int] | None = None, announce: bool = True) -> Dataset:
+    """Read the bags `root` stands for (a folder of bags or one bag, see `find_bags`) through the
+    cache, and check that the episodes agree with each other (`episode_layout`).
+
+    With `skip_bad`, bags that fail to load or differ from most others are left out and listed in
+    `skipped`; otherwise the first problem is an error. `announce` prints one line on stderr
+    saying which bags were used."""
     root = Path(root)
-    if not root.is_dir():
-        raise WorkbenchError(f"dataset folder {root} does not exist")
-    bags = episode_dirs(root)
-    if not bags:
-        raise WorkbenchError(f"dataset folder {root} holds no episode_* bags")
+    bags = find_bags(root)
+    cache = (root.parent if bags == [root] else root) / ".cache"     # never inside a bag folder
     episodes, skipped = [], []
     for bag in bags:
         try:
-            ep = _load_cached(bag, root / ".cache", images, image_size)
+            ep = _load_cached(bag, cache, images, image_size)
             for m, c in (expect_channels or {}).items():
                 if m not in ep.sensors:
                     raise WorkbenchError(f"bag {bag}: no {m} samples")
@@ -241,4 +322,12 @@ def load_dataset(root: Path, images: bool = True, image_size: int | None = None,
             skipped.append((bag.name, str(e)))
     if not episodes:
         raise WorkbenchError(f"dataset folder {root}: none of its {len(bags)} bags could be read")
-    return Dataset(root, episodes, skipped)
+    odd = layout_differences(episodes)
+    if odd and not skip_bad:
+        raise WorkbenchError(f"{root}: episodes differ from each other: "
+                             + "; ".join(f"{name}: {reason}" for name, reason in odd.items()))
+    skipped += [(name, f"differs from the other episodes: {reason}") for name, reason in odd.items()]
+    ds = Dataset(root, [ep for ep in episodes if ep.name not in odd], skipped)
+    if announce:
+        print(ds.describe(), file=sys.stderr)
+    return ds
