@@ -63,6 +63,19 @@ def _cmd_replay(args) -> int:
     return 0
 
 
+def _cmd_info(args) -> int:
+    from .info import dataset_info, episode_rows, format_info
+
+    info = dataset_info(Path(args.dir))
+    if args.json:
+        print(json.dumps(info, indent=1))
+        return 0
+    print("\n".join(format_info(info)))
+    print()
+    _print_table(episode_rows(info))
+    return 0
+
+
 def _cmd_pretrain(args) -> int:
     from .learn.pretrain import pretrain
 
@@ -148,9 +161,12 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--keep-failures", action="store_true", help="scripted: also save failed episodes")
     _add_rerun_flags(collect)
     replay = sub.add_parser("replay", help="replay a recorded episode into Rerun")
-    replay.add_argument("dir", help="dataset folder")
+    replay.add_argument("dir", help="dataset folder, folder of rosbag2 bags, or one bag")
     replay.add_argument("--episode", type=int, help="episode index (default: all)")
     replay.add_argument("--rerun-save", metavar="FILE.rrd", help="write an .rrd file instead of spawning a viewer")
+    info = sub.add_parser("info", help="summary of a dataset, a folder of robot bags or one bag")
+    info.add_argument("dir", help="dataset folder, folder of rosbag2 bags, or one bag")
+    info.add_argument("--json", action="store_true", help="print the summary as JSON")
     pre = sub.add_parser("pretrain", help="pretrain fingertip sensor encoders (PROPRA or a baseline)")
     pre.add_argument("--data", required=True, help="dataset folder")
     pre.add_argument("--method", required=True, choices=["propra", "image", "image-pair", "none"])
@@ -181,8 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "pretrain": _cmd_pretrain,
-                "analyze": _cmd_analyze, "bench": _cmd_bench}
+    commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "info": _cmd_info,
+                "pretrain": _cmd_pretrain, "analyze": _cmd_analyze, "bench": _cmd_bench}
     try:
         if args.verb in NOT_BUILT:
             return _not_built(args.verb)

@@ -164,14 +164,15 @@ def bag_storage(path: Path) -> str:
     return "unknown"
 
 
-def bag_topics(path: Path) -> dict[str, int]:
-    """Every topic of a bag with its message count, contract or not (for `workbench info`)."""
+def bag_overview(path: Path) -> dict:
+    """Every topic of a bag with its message count (contract or not) and its first and last log
+    times, from its metadata alone (for `workbench info`)."""
     try:
         with Reader(path) as reader:
-            counts: dict[str, int] = {}
+            topics: dict[str, int] = {}
             for c in reader.connections:
-                counts[c.topic] = counts.get(c.topic, 0) + c.msgcount
-            return counts
+                topics[c.topic] = topics.get(c.topic, 0) + c.msgcount
+            return {"topics": topics, "start_ns": reader.start_time, "end_ns": reader.end_time}
     except Exception as e:   # noqa: BLE001 - rosbags raises several types for broken files
         raise WorkbenchError(f"bag {path}: cannot be opened ({type(e).__name__}: {e})") from None
 
