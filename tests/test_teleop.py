@@ -7,6 +7,8 @@ import numpy as np
 import pygame
 import pytest
 
+from workbench import hud
+from workbench.cli import collect_summary_line, main
 from workbench.collect import CollectConfig
 from workbench.data.dataset import load_dataset
 from workbench.devices.spacemouse import (RawState, SpaceMouseConfig, SpaceMouseDevice, axes_to_twist,
@@ -58,7 +60,7 @@ def test_discard_and_reset_move_on_to_new_scenes(tmp_path):
         21: [(pygame.K_m, True)], 22: [(pygame.K_RETURN, True)],            # marked a success, saved
     }
     summary = collect_teleop(cfg, realtime=False, frame_hook=_script(script), max_frames=100)
-    assert summary["saved"] == 1 and summary["failures"] == 1
+    assert summary["saved"] == 1 and summary["discarded"] == 1 and summary["aborted"] == summary["failures"] == 0
     index = json.loads((tmp_path / "ds" / "index.json").read_text())
     assert index["episodes"][0]["seed"] == 2 and index["episodes"][0]["success"] is True
     assert not list((tmp_path / "ds").glob(".tmp-*"))
@@ -66,10 +68,62 @@ def test_discard_and_reset_move_on_to_new_scenes(tmp_path):
 
 def test_quitting_mid_episode_saves_nothing(tmp_path):
     cfg = CollectConfig(task="pick_cup", out=tmp_path / "ds", episodes=2, device="keyboard", image_size=16)
-    script = {1: [(pygame.K_SPACE, True)], 8: [(pygame.K_ESCAPE, True)]}
+    script = {1: [(pygame.K_SPACE, True)], 8: [(pygame.K_ESCAPE, True)], 9: [(pygame.K_ESCAPE, True)]}
     summary = collect_teleop(cfg, realtime=False, frame_hook=_script(script), max_frames=50)
-    assert summary["episodes"] == 0 and not list((tmp_path / "ds").glob("episode_*"))
+    assert summary["episodes"] == 0 and summary["aborted"] == 1 and not list((tmp_path / "ds").glob("episode_*"))
     assert not list((tmp_path / "ds").glob(".tmp-*"))
+
+
+def _banner_color(rect: pygame.Rect):
+    """The colour of a banner's frame in what the window shows now."""
+    return tuple(pygame.display.get_surface().get_at((rect.x, rect.centery)))[:3]
+
+
+def test_esc_asks_once_and_a_save_is_confirmed_on_screen(tmp_path):
+    cfg = CollectConfig(task="pick_cup", out=tmp_path / "ds", episodes=2, device="keyboard", image_size=16)
+    seen = {}
+    script = {2: [(pygame.K_SPACE, True)], 6: [(pygame.K_ESCAPE, True)],      # recording; esc asks
+              8: [(pygame.K_SPACE, True)],                                   # any other key: go on (and stop)
+              10: [(pygame.K_RETURN, True)],                                 # save: the session went on
+              14: [(pygame.K_SPACE, True)], 16: [(pygame.K_ESCAPE, True)], 17: [(pygame.K_ESCAPE, True)]}
+    hook = _script(script)
+
+    def look(frame):
+        if frame in (5, 8, 10, 12):
+            seen[frame] = (_banner_color(hud.PROMPT_RECT), _banner_color(hud.NOTICE_RECT))
+        hook(frame)
+
+    summary = collect_teleop(cfg, realtime=False, frame_hook=look, max_frames=60)
+    assert summary["saved"] == 1 and summary["aborted"] == 1 and summary["discarded"] == 0
+    assert seen[5][0] != hud.RED and seen[5][1] != hud.GREEN     # the camera views, nothing over them
+    assert seen[8][0] == hud.RED and seen[10][0] != hud.RED      # the question, until another key answers it
+    assert seen[12][1] == hud.GREEN                              # "saved episode_0000", still there 2 frames on
+    assert [p.name for p in (tmp_path / "ds").glob("episode_*")] == ["episode_0000"]
+
+
+def test_spacemouse_missing_is_refused_before_the_window_opens(tmp_path, monkeypatch, capsys):
+    import workbench.devices.spacemouse as spacemouse
+    import workbench.teleop as teleop
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("opened before the device was checked")
+
+    monkeypatch.setattr(spacemouse, "find_hidraw", lambda: None)
+    monkeypatch.setattr(teleop, "TeleopWindow", must_not_run)
+    monkeypatch.setattr(teleop, "make_world", must_not_run)
+    assert main(["collect", "--task", "pick_cup", "--device", "spacemouse", "--episodes", "1",
+                 "--out", str(tmp_path / "ds")]) == 2
+    assert "no SpaceMouse found" in capsys.readouterr().err
+    assert not (tmp_path / "ds").exists()
+
+
+def test_exit_summary_counts_each_kind_of_unsaved_take_with_plurals():
+    teleop = {"out": "d", "task": "pick_cup", "episodes": 1, "added": 1, "saved": 1, "discarded": 2,
+              "failures": 0, "aborted": 1}
+    assert collect_summary_line(teleop) == ("d: 1 pick_cup episode (1 added, 2 takes discarded by the operator, "
+                                           "1 unsaved take aborted at exit)")
+    scripted = {"out": "d", "task": "move_pen", "episodes": 3, "added": 2, "failures": 1}
+    assert collect_summary_line(scripted) == "d: 3 move_pen episodes (2 added, 1 failed expert attempt discarded)"
 
 
 # --- SpaceMouse ---------------------------------------------------------------------------

@@ -43,17 +43,29 @@ class Camera:
         self.projection = pb.computeProjectionMatrixFOV(c.fov_deg, c.width / c.height, c.near, c.far)
         self.fixed_view = None if c.mount else pb.computeViewMatrix(c.eye, c.target, (0, 0, 1))
 
+    def view_matrix(self, world) -> tuple[float, ...]:
+        if self.fixed_view is not None:
+            return self.fixed_view
+        pose = world.robot.link_pose(self.config.mount)
+        eye = pose[:3, 3]
+        # Optical frame: +z forward, -y up (ROS convention).
+        return pb.computeViewMatrix(eye, eye + pose[:3, 2], -pose[:3, 1])
+
+    def project(self, world, points: np.ndarray) -> np.ndarray:
+        """[N, 2] image coordinates (x right, y down, in pixels) of world points [N, 3]."""
+        c = self.config
+        # PyBullet's matrices are OpenGL's: column-major, clip = P V p.
+        view = np.asarray(self.view_matrix(world)).reshape(4, 4).T
+        proj = np.asarray(self.projection).reshape(4, 4).T
+        clip = np.c_[np.asarray(points, dtype=float), np.ones(len(points))] @ (proj @ view).T
+        ndc = clip[:, :2] / clip[:, 3:4]
+        return np.c_[(ndc[:, 0] + 1) / 2 * c.width, (1 - ndc[:, 1]) / 2 * c.height]
+
     def render(self, world) -> np.ndarray:
         """HxWx3 uint8 RGB."""
         c = self.config
-        view = self.fixed_view
-        if view is None:
-            pose = world.robot.link_pose(c.mount)
-            eye = pose[:3, 3]
-            # Optical frame: +z forward, -y up (ROS convention).
-            view = pb.computeViewMatrix(eye, eye + pose[:3, 2], -pose[:3, 1])
         _, _, rgba, _, _ = pb.getCameraImage(
-            c.width, c.height, view, self.projection, renderer=pb.ER_TINY_RENDERER,
+            c.width, c.height, self.view_matrix(world), self.projection, renderer=pb.ER_TINY_RENDERER,
             flags=pb.ER_NO_SEGMENTATION_MASK, shadow=0, lightDirection=(0.4, -0.3, 1.0),
             physicsClientId=world.client)
         return np.asarray(rgba, dtype=np.uint8).reshape(c.height, c.width, 4)[:, :, :3]

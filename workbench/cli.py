@@ -50,9 +50,23 @@ def _cmd_collect(args) -> int:
     else:
         from .teleop import collect_teleop
         summary = collect_teleop(cfg)
-    print(f"{summary['out']}: {summary['episodes']} {args.task} episodes "
-          f"({summary['added']} added, {summary['failures']} failed attempts discarded)")
+    print(collect_summary_line(summary))
     return 0
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def collect_summary_line(summary: dict) -> str:
+    """What a collection left: episodes, and the takes not saved counted by why."""
+    parts = [f"{summary['added']} added"]
+    for key, noun, why in (("failures", "failed expert attempt", "discarded"),
+                           ("discarded", "take", "discarded by the operator"),
+                           ("aborted", "unsaved take", "aborted at exit")):
+        if summary.get(key):
+            parts.append(f"{_plural(summary[key], noun)} {why}")
+    return f"{summary['out']}: {_plural(summary['episodes'], summary['task'] + ' episode')} ({', '.join(parts)})"
 
 
 def _cmd_replay(args) -> int:

@@ -6,15 +6,15 @@
       └──────────────────────────────────────── backspace / left: discard ◄─────┘
 
 In READY the scene waits at t = 0 (nothing moves, nothing is recorded), so every saved episode
-starts at its reset. The window shows both cameras, the 3 tactile and 6 proximity channels as
-bars (with the 150 AD contact threshold), the gripper, the task, episode k of N, the state, and
-a help overlay with every binding (h).
+starts at its reset. Esc quits; while a take is unsaved it asks once first. What the window
+shows is drawn by `hud.draw` from a `Frame` (the world now) and a `Status` (the session).
 """
 
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
+import time
+from collections import deque
 from typing import Callable
 
 import numpy as np
@@ -25,13 +25,10 @@ from .devices.keyboard import KEY_HELP, KeyboardDevice
 from .devices.spacemouse import SpaceMouseDevice
 from .episode import EpisodeLoop
 from .errors import WorkbenchError
-from .phases import CONTACT_THRESHOLD_AD
+from .hud import AMBER, GREEN, READY, RECORDING, RED, REVIEW, SIZE, Element, Frame, Status, draw, make_fonts
 from .rerun_log import RerunLogger
-from .sensors import AD_MAX
 from .tasks import load_task
-from .world import GRIPPER_MAX
-
-READY, RECORDING, REVIEW = "READY", "RECORDING", "REVIEW"
+from .world import TABLE_TOP, World
 
 SESSION_HELP = [
     ("space", "start / stop recording"),
@@ -41,115 +38,91 @@ SESSION_HELP = [
     ("r", "reset: discard and start a new scene"),
     ("+ / -", "speed up / down"),
     ("h", "show / hide this help"),
-    ("esc", "quit (the unsaved episode is discarded)"),
+    ("esc", "quit (asks once while a take is unsaved)"),
 ]
 SPACEMOUSE_HELP = [
     ("SpaceMouse cap", "translate / rotate the TCP"),
     ("left button", "toggle gripper; in review: discard"),
     ("right button", "start / stop recording; in review: save"),
 ]
+KEY_AXES = (("W", "S"), ("A", "D"), ("Q", "E"))     # keys moving the TCP along +x / -x, +y / -y, +z / -z
+NOTICE_S = 2.0                                      # how long "saved episode_0007" stays on screen
 
-BG, FG, DIM = (24, 26, 30), (230, 230, 230), (140, 140, 150)
-RED, GREEN, AMBER, BLUE = (220, 70, 60), (80, 200, 110), (230, 170, 50), (90, 150, 230)
+
+class LoopRate:
+    """Frames per second and real-time factor (simulated seconds per wall second) over the last
+    30 frames. On a busy machine the loop falls behind 30 Hz and motion slows; this says so."""
+
+    def __init__(self, control_hz: int, frames: int = 30):
+        self.control_hz = control_hz
+        self.samples: deque[tuple[float, int]] = deque(maxlen=frames)
+
+    def tick(self, now: float, sim_steps: int) -> None:
+        """`sim_steps`: control steps simulated in the session so far."""
+        self.samples.append((now, sim_steps))
+
+    def _span(self) -> tuple[float, int] | None:
+        if len(self.samples) < 2 or self.samples[-1][0] <= self.samples[0][0]:
+            return None
+        return self.samples[-1][0] - self.samples[0][0], self.samples[-1][1] - self.samples[0][1]
+
+    @property
+    def fps(self) -> float | None:
+        span = self._span()
+        return None if span is None else (len(self.samples) - 1) / span[0]
+
+    @property
+    def realtime_factor(self) -> float | None:
+        """None while nothing is simulated (READY waits at t = 0)."""
+        span = self._span()
+        return None if span is None or span[1] == 0 else span[1] / span[0] / self.control_hz
 
 
-@dataclass
-class Status:
-    task: str
-    episode: int          # 1-based index of the episode being recorded
-    total: int
-    state: str = READY
-    step: int = 0
-    detected: bool = False
-    marked: bool | None = None
-    speed: float = 1.0
-    message: str = ""
+def key_arrows(world: World, camera) -> list[tuple[str, str, tuple[float, float] | None]]:
+    """Which way each motion key pair moves the TCP in a camera's image: the image direction of
+    the world axis at the TCP; None for an axis mostly along the line of sight (it moves toward or
+    away from the camera; in the hand view that is Q / E)."""
+    p = world.tcp_pose()[:3, 3]
+    forward = -np.asarray(camera.view_matrix(world)).reshape(4, 4).T[2, :3]   # OpenGL cameras look along -z
+    uv = camera.project(world, np.vstack([p, p + 0.02 * np.eye(3)]))
+    out = []
+    for axis, (plus, minus) in enumerate(KEY_AXES):
+        d = uv[axis + 1] - uv[0]
+        along_sight = abs(forward[axis]) > 0.8 or np.linalg.norm(d) < 1e-6
+        out.append((plus, minus, None if along_sight else tuple(d / np.linalg.norm(d))))
+    return out
+
+
+def world_frame(world: World, loop: EpisodeLoop, rate: LoopRate) -> Frame:
+    pose = world.tcp_pose()
+    axis = pose[:3, 1][:2]
+    rest = {s.name: s.resting() for s in world.sensors}
+    return Frame(
+        images=loop.obs.images, arrows={name: key_arrows(world, cam) for name, cam in world.cameras.items()},
+        tactile=world.sensor_history("tactile", 1)[0], tactile_rest=rest["tactile"],
+        proximity=world.sensor_history("proximity", 1)[0], proximity_rest=rest["proximity"],
+        gripper_cmd=world.gripper_cmd, opening=float(loop.obs.state[6] + loop.obs.state[7]),
+        tcp=pose[:3, 3], finger_axis=tuple(axis / max(np.linalg.norm(axis), 1e-9)),
+        height=float(pose[2, 3] - TABLE_TOP), contacts=world.finger_contacts(), objects=world.objects_from_above(),
+        time_left_s=(loop.limit - loop.t) / world.config.control_hz, fps=rate.fps,
+        realtime_factor=rate.realtime_factor)
 
 
 class TeleopWindow:
-    VIEW = 256
-
-    def __init__(self, cameras: list[str], device_help: list[tuple[str, str]]):
+    def __init__(self, device_help: list[tuple[str, str]]):
         import pygame
         self.pg = pygame
         pygame.display.init()           # not pygame.init(): no audio device is needed
-        pygame.font.init()
-        self.cameras = cameras
-        self.device_help = device_help
-        self.size = (2 * self.VIEW + 3 * 10 + 300, self.VIEW + 260)
-        self.screen = pygame.display.set_mode(self.size)
+        self.fonts = make_fonts()
+        self.help_rows = [("", "teleop bindings")] + KEY_HELP + device_help + [("", "")] + SESSION_HELP
+        self.screen = pygame.display.set_mode(SIZE)
         pygame.display.set_caption("workbench teleop")
-        self.font = pygame.font.Font(None, 22)
-        self.small = pygame.font.Font(None, 18)
         self.show_help = False
 
-    def _text(self, text, pos, color=FG, font=None):
-        self.screen.blit((font or self.font).render(text, True, color), pos)
-
-    def _bars(self, x, y, label, values, resting, threshold=None, width=22, height=150):
-        self._text(label, (x, y), DIM, self.small)
-        y0 = y + 18
-        for k, v in enumerate(values):
-            bx = x + k * (width + 6)
-            self.pg.draw.rect(self.screen, (50, 52, 58), (bx, y0, width, height))
-            h = int(height * min(float(v), AD_MAX) / AD_MAX)
-            over = threshold is not None and abs(float(v) - resting[k]) > threshold
-            self.pg.draw.rect(self.screen, RED if over else BLUE, (bx, y0 + height - h, width, h))
-            rest_y = y0 + height - int(height * resting[k] / AD_MAX)
-            self.pg.draw.line(self.screen, DIM, (bx, rest_y), (bx + width, rest_y), 1)
-            if threshold is not None:
-                ty = y0 + height - int(height * (resting[k] + threshold) / AD_MAX)
-                self.pg.draw.line(self.screen, AMBER, (bx - 2, ty), (bx + width + 2, ty), 2)
-            self._text(str(int(v)), (bx - 2, y0 + height + 4), DIM, self.small)
-
-    def draw(self, images: dict, tactile, tactile_rest, proximity, proximity_rest, gripper_cmd: float,
-             opening: float, status: Status) -> None:
-        pg = self.pg
-        self.screen.fill(BG)
-        for k, cam in enumerate(self.cameras):
-            x = 10 + k * (self.VIEW + 10)
-            if cam in images:
-                surf = pg.surfarray.make_surface(np.ascontiguousarray(images[cam].transpose(1, 0, 2)))
-                self.screen.blit(pg.transform.scale(surf, (self.VIEW, self.VIEW)), (x, 10))
-            self._text(cam, (x + 4, 14), AMBER, self.small)
-        y = self.VIEW + 24
-        self._bars(10, y, "tactile [AD]", tactile, tactile_rest, CONTACT_THRESHOLD_AD)
-        self._bars(120, y, "proximity [AD]", proximity, proximity_rest)
-        self._text(f"grey: resting value   amber: rest + {CONTACT_THRESHOLD_AD} AD (contact onset)   "
-                   "red bar: in contact", (10, y + 210), DIM, self.small)
-        gx, gy = 330, y + 18
-        self._text("gripper opening", (gx, y), DIM, self.small)
-        pg.draw.rect(self.screen, (50, 52, 58), (gx, gy, 180, 18))
-        pg.draw.rect(self.screen, GREEN, (gx, gy, int(180 * opening / GRIPPER_MAX), 18))
-        cx = gx + int(180 * gripper_cmd / GRIPPER_MAX)
-        pg.draw.line(self.screen, AMBER, (cx, gy - 3), (cx, gy + 21), 2)
-        self._text(f"measured {opening * 1000:.0f} mm, commanded {gripper_cmd * 1000:.0f} mm", (gx, gy + 24), DIM,
-                   self.small)
-        # Status column.
-        sx = 2 * self.VIEW + 30
-        color = {READY: AMBER, RECORDING: RED, REVIEW: GREEN}[status.state]
-        lines = [
-            (f"task: {status.task}", FG),
-            (f"episode {status.episode} of {status.total}", FG),
-            (status.state, color),
-            (f"step {status.step}", FG),
-            (f"task success: {'yes' if status.detected else 'no'}", GREEN if status.detected else DIM),
-            (f"marked: {'-' if status.marked is None else ('success' if status.marked else 'failure')}", FG),
-            (f"speed x{status.speed:g}", FG),
-            (status.message, AMBER),
-            ("h: help", DIM),
-        ]
-        for k, (text, col) in enumerate(lines):
-            self._text(text, (sx, 14 + 24 * k), col)
-        if self.show_help:
-            overlay = pg.Surface(self.size, pg.SRCALPHA)
-            overlay.fill((0, 0, 0, 215))
-            self.screen.blit(overlay, (0, 0))
-            rows = [("", "teleop bindings")] + KEY_HELP + self.device_help + [("", "")] + SESSION_HELP
-            for k, (key, what) in enumerate(rows):
-                self._text(key, (30, 20 + 21 * k), AMBER)
-                self._text(what, (200, 20 + 21 * k))
-        pg.display.flip()
+    def draw(self, frame: Frame, status: Status) -> list[Element]:
+        elements = draw(self.screen, self.fonts, frame, status, self.help_rows if self.show_help else None)
+        self.pg.display.flip()
+        return elements
 
     def close(self) -> None:
         self.pg.display.quit()
@@ -159,16 +132,14 @@ class TeleopWindow:
 FrameHook = Callable[[int], None]
 
 
-def _key_name(pg, event) -> str:
-    return pg.key.name(event.key)
-
-
 def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameHook | None = None,
                    max_frames: int | None = None, spacemouse_reader=None) -> dict:
     """Run the operator's session until the folder holds `cfg.episodes` (or the operator quits).
 
     `frame_hook(frame)` is called before each frame's events are read (tests post key events
-    there); `max_frames` bounds the session; `realtime=False` runs as fast as possible.
+    there); `max_frames` bounds the session; `realtime=False` runs as fast as possible. Takes not
+    saved are counted apart: `discarded` by the operator, `failures` of the expert (scripted
+    device), `aborted` (unsaved when the session ended).
     """
     task = load_task(cfg.task)
     if cfg.workers != 1:
@@ -176,32 +147,42 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     keyboard = KeyboardDevice()
     spacemouse = SpaceMouseDevice(spacemouse_reader) if cfg.device == "spacemouse" else None
+    if spacemouse is not None:
+        spacemouse.connect()                  # no device, no window: refuse before opening anything
     watch = cfg.device == "scripted"           # the expert acts; the window only shows it
+    device = spacemouse or keyboard
     world = make_world(cfg.image_size)
     try:
-        window = TeleopWindow(list(world.cameras), SPACEMOUSE_HELP if spacemouse else [])
+        window = TeleopWindow(SPACEMOUSE_HELP if spacemouse else [])
     except Exception as e:   # noqa: BLE001 - pygame.error and friends
         world.close()
+        device.close()
         raise WorkbenchError(f"cannot open the teleop window ({e}); on a machine without a display use "
                              "--device scripted --headless") from None
     pg = window.pg
-    if spacemouse is not None:
-        spacemouse.connect()
-    device = spacemouse or keyboard
     ds = DatasetWriter(cfg.out, cfg.settings())
     start = ds.count
     logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
     clock = pg.time.Clock()
-    frame, quit_requested = 0, False
-    saved, discarded = 0, 0
+    rate = LoopRate(world.config.control_hz)
+    frame, sim_steps, quit_requested = 0, 0, False
+    counts = {"saved": 0, "discarded": 0, "failures": 0, "aborted": 0}
+    notice, notice_until = None, 0.0
+
+    def announce(text: str, color) -> None:
+        nonlocal notice, notice_until
+        notice, notice_until = (text, color), time.monotonic() + NOTICE_S
+
     try:
         while ds.count < cfg.episodes and not quit_requested:
             seed = ds.next_seed
             loop = EpisodeLoop(world, task, seed, None if watch else device,
                                stop_after_success_s=None if watch else 1.0)
-            status = Status(task.title, ds.count + 1, cfg.episodes, speed=keyboard.speed_scale)
+            status = Status(task.title, ds.count + 1, cfg.episodes, speed=keyboard.speed_scale,
+                            spacemouse=spacemouse is not None)
             recorder = None
             episode_done = False
+            thrown_away_as = "aborted"            # what an unsaved take counts as when this scene ends
             pending: list[str] = []               # session actions raised by the loop itself
             if watch:
                 recorder = EpisodeRecorder(world, ds.tmp_path(seed), cfg.image_format, logger, ds.count)
@@ -218,15 +199,17 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
                     if event.type == pg.QUIT:
                         action_keys.append("escape")
                     elif event.type == pg.KEYDOWN:
-                        name = _key_name(pg, event)
+                        name = pg.key.name(event.key)
+                        if name != "escape":
+                            status.confirm_quit = False           # any other key answers "go on"
                         if not keyboard.key_down(name):
                             action_keys.append(name)
                     elif event.type == pg.KEYUP:
-                        keyboard.key_up(_key_name(pg, event))
+                        keyboard.key_up(pg.key.name(event.key))
                 if spacemouse is not None:
                     spacemouse.poll()
-                    presses = spacemouse.pop_presses()
-                    for press in presses:
+                    for press in spacemouse.pop_presses():
+                        status.confirm_quit = False
                         if status.state == RECORDING:
                             action_keys.append("space" if press == "right" else "gripper")
                         elif status.state == REVIEW:
@@ -235,7 +218,10 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
                             action_keys.append("space")
                 for key in action_keys:
                     if key == "escape":
-                        quit_requested = episode_done = True
+                        if status.state != READY and not status.confirm_quit:
+                            status.confirm_quit = True            # a take would be lost: ask once
+                        else:
+                            quit_requested = episode_done = True
                     elif key in ("h", "f1"):
                         window.show_help = not window.show_help
                     elif key in ("+", "=", "[+]"):
@@ -243,7 +229,8 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
                     elif key in ("-", "[-]"):
                         keyboard.change_speed(-1)
                     elif key == "r":
-                        status.message = "reset"
+                        thrown_away_as = "discarded"
+                        announce("discarded, new scene" if recorder is not None else "new scene", AMBER)
                         episode_done = True
                     elif key == "gripper" and spacemouse is not None:
                         spacemouse.toggle_gripper()
@@ -257,15 +244,20 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
                     elif key in ("return", "enter") and status.state == REVIEW:
                         success = status.detected if status.marked is None else status.marked
                         record = recorder.finish(task, loop.result(), device.name, success=success)
-                        ds.add(recorder.path, record)
-                        recorder, saved = None, saved + 1
+                        announce(f"saved {ds.add(recorder.path, record)}", GREEN)
+                        recorder = None
+                        counts["saved"] += 1
                         episode_done = True
                     elif key == "backspace" and status.state in (RECORDING, REVIEW):
-                        status.message = "discarded"
+                        expert_failed = watch and loop.finished and not loop.result().success
+                        thrown_away_as = "failures" if expert_failed else "discarded"
+                        announce("expert failed: not saved" if expert_failed else "discarded",
+                                 RED if expert_failed else AMBER)
                         episode_done = True
                 status.speed = keyboard.speed_scale
                 if status.state == RECORDING and not episode_done:
                     recorder(*loop.step())
+                    sim_steps += 1
                     status.step = loop.t
                     status.detected = task.success(world)
                     if loop.finished:
@@ -273,17 +265,15 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
                         status.message = "success held 1 s" if loop.result().success else "time limit"
                         if watch:                 # the expert's episodes save themselves if they succeed
                             pending.append("return" if loop.result().success else "backspace")
-                obs = loop.obs
-                rest = {s.name: s.resting() for s in world.sensors}
-                window.draw(obs.images, world.sensor_history("tactile", 1)[0], rest["tactile"],
-                            world.sensor_history("proximity", 1)[0], rest["proximity"], world.gripper_cmd,
-                            float(obs.state[6] + obs.state[7]), status)
+                rate.tick(time.monotonic(), sim_steps)
+                status.notice = notice if time.monotonic() < notice_until else None
+                window.draw(world_frame(world, loop, rate), status)
                 if realtime:
                     clock.tick(world.config.control_hz)
-            if recorder is not None:              # left without saving: throw the episode away
+            if recorder is not None:              # left without saving: throw the take away
                 recorder.abort()
                 ds.discard(recorder.path)
-                discarded += 1
+                counts[thrown_away_as] += 1
             ds.skip_seed(seed)                    # the next scene is a new placement
     finally:
         world.close()
@@ -291,5 +281,4 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
         device.close()
         if logger is not None:
             logger.close()
-    return {"out": str(cfg.out), "task": cfg.task, "episodes": ds.count, "added": ds.count - start,
-            "saved": saved, "failures": discarded}
+    return {"out": str(cfg.out), "task": cfg.task, "episodes": ds.count, "added": ds.count - start, **counts}

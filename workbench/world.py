@@ -32,6 +32,7 @@ from .sensors import SampleBuffer, SensorModality, default_sensors
 # Home: TCP 0.5 m in front of the base, 0.3 m above the table, pointing down, fingers along y.
 HOME_JOINTS = (2.87172, -1.59276, 1.65092, -1.62896, -1.57079, 1.30093)
 GRIPPER_MAX = 0.14   # m, fully open (2F-140 stroke)
+TABLE_TOP = 0.0      # m, z of the table surface
 
 
 @dataclass
@@ -129,7 +130,7 @@ class World:
                                      deterministicOverlappingPairs=1, physicsClientId=cl)
         pb.setGravity(0, 0, -9.81, physicsClientId=cl)
         self._reflectivity = {}
-        self.table = self.add_box((0.8, 0.8, 0.025), (0.3, 0.0, -0.025), mass=0.0, color=(0.55, 0.45, 0.35, 1),
+        self.table = self.add_box((0.8, 0.8, 0.025), (0.3, 0.0, TABLE_TOP - 0.025), mass=0.0, color=(0.55, 0.45, 0.35, 1),
                                   reflectivity=c.table_reflectivity, friction=0.6)
         self.objects: dict[str, int] = {}     # task objects by name, filled by the scene builder
         self.robot = Robot(cl, c.urdf)
@@ -310,6 +311,25 @@ class World:
 
     def tcp_pose(self) -> np.ndarray:
         return self.robot.tcp_pose()
+
+    def objects_from_above(self) -> list[tuple[str, float, float, float]]:
+        """Each task object's name, x and y (m) and the height of its top above the table."""
+        out = []
+        for name, body in self.objects.items():
+            (x, y, _), _ = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+            top = pb.getAABB(body, physicsClientId=self.client)[1][2]
+            out.append((name, x, y, top - TABLE_TOP))
+        return out
+
+    def finger_contacts(self) -> dict[str, list[str]]:
+        """What each finger ("left", "right") touches now: task objects by name, or "table"."""
+        names = {body: name for name, body in self.objects.items()} | {self.table: "table"}
+        contacts = pb.getContactPoints(bodyA=self.robot.id, physicsClientId=self.client)
+        out = {}
+        for side in ("left", "right"):
+            links = self.robot.links_of(f"{side}_")
+            out[side] = sorted({names.get(c[2], "object") for c in contacts if c[2] != self.robot.id and c[3] in links})
+        return out
 
     def close(self) -> None:
         if pb.isConnected(self.client):
