@@ -14,7 +14,7 @@ def test_help_lists_every_verb(capsys):
         main(["--help"])
     assert e.value.code == 0
     out = capsys.readouterr().out
-    for verb in ["tasks", "collect", "replay", "pretrain", "train", "eval", "analyze", "run", "bench"]:
+    for verb in ["tasks", "collect", "replay", "info", "pretrain", "train", "eval", "analyze", "run", "bench"]:
         assert verb in out
 
 

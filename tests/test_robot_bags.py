@@ -121,6 +121,8 @@ def test_one_bag_folder_is_a_dataset_wherever_one_is_accepted(robot_folder, tmp_
     assert "1 bag (mcap): rosbag2_2026_12_14-16_20_00" in capsys.readouterr().err
     assert main(["replay", str(robot_folder / "notes"), "--rerun-save", str(rrd)]) == 2
     assert "notes is no rosbag2 bag and holds none" in capsys.readouterr().err
+    assert main(["info", str(bag)]) == 0
+    assert capsys.readouterr().out.startswith(f"{bag}: 1 bag, 1 usable (mcap 1), ")
 
 
 def test_a_bag_without_an_episode_record_reads_with_task_and_success_unknown(tmp_path):

@@ -165,14 +165,14 @@ def bag_storage(path: Path) -> str:
 
 
 def bag_overview(path: Path) -> dict:
-    """Every topic of a bag with its message count (contract or not) and its first and last log
-    times, from its metadata alone (for `workbench info`)."""
+    """Every topic of a bag with its message count (contract or not) and its first log time, from
+    its metadata alone (for `workbench info`)."""
     try:
         with Reader(path) as reader:
             topics: dict[str, int] = {}
             for c in reader.connections:
                 topics[c.topic] = topics.get(c.topic, 0) + c.msgcount
-            return {"topics": topics, "start_ns": reader.start_time, "end_ns": reader.end_time}
+            return {"topics": topics, "start_ns": reader.start_time}
     except Exception as e:   # noqa: BLE001 - rosbags raises several types for broken files
         raise WorkbenchError(f"bag {path}: cannot be opened ({type(e).__name__}: {e})") from None
 
