@@ -14,7 +14,7 @@ def test_help_lists_every_verb(capsys):
         main(["--help"])
     assert e.value.code == 0
     out = capsys.readouterr().out
-    for verb in ["tasks", "collect", "replay", "pretrain", "train", "eval", "analyze", "run", "bench"]:
+    for verb in ["tasks", "collect", "replay", "info", "pretrain", "train", "eval", "analyze", "run", "bench"]:
         assert verb in out
 
 
@@ -28,7 +28,7 @@ def test_bench_sim_json_is_parseable():
                for r in rows)
 
 
-@pytest.mark.parametrize("verb", ["train", "eval", "run"])
+@pytest.mark.parametrize("verb", ["run"])
 def test_unbuilt_verbs_say_so_and_exit_2(verb, capsys):
     assert main([verb]) == 2
     assert capsys.readouterr().err.strip() == f"workbench {verb}: not built yet"

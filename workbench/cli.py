@@ -50,9 +50,23 @@ def _cmd_collect(args) -> int:
     else:
         from .teleop import collect_teleop
         summary = collect_teleop(cfg)
-    print(f"{summary['out']}: {summary['episodes']} {args.task} episodes "
-          f"({summary['added']} added, {summary['failures']} failed attempts discarded)")
+    print(collect_summary_line(summary))
     return 0
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def collect_summary_line(summary: dict) -> str:
+    """What a collection left: episodes, and the takes not saved counted by why."""
+    parts = [f"{summary['added']} added"]
+    for key, noun, why in (("failures", "failed expert attempt", "discarded"),
+                           ("discarded", "take", "discarded by the operator"),
+                           ("aborted", "unsaved take", "aborted at exit")):
+        if summary.get(key):
+            parts.append(f"{_plural(summary[key], noun)} {why}")
+    return f"{summary['out']}: {_plural(summary['episodes'], summary['task'] + ' episode')} ({', '.join(parts)})"
 
 
 def _cmd_replay(args) -> int:
@@ -60,6 +74,19 @@ def _cmd_replay(args) -> int:
 
     replay(Path(args.dir), episode=args.episode, spawn=args.rerun_save is None,
            save=Path(args.rerun_save) if args.rerun_save else None)
+    return 0
+
+
+def _cmd_info(args) -> int:
+    from .info import dataset_info, episode_rows, format_info
+
+    info = dataset_info(Path(args.dir))
+    if args.json:
+        print(json.dumps(info, indent=1))
+        return 0
+    print("\n".join(format_info(info)))
+    print()
+    _print_table(episode_rows(info))
     return 0
 
 
@@ -193,9 +220,12 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--keep-failures", action="store_true", help="scripted: also save failed episodes")
     _add_rerun_flags(collect)
     replay = sub.add_parser("replay", help="replay a recorded episode into Rerun")
-    replay.add_argument("dir", help="dataset folder")
+    replay.add_argument("dir", help="dataset folder, folder of rosbag2 bags, or one bag")
     replay.add_argument("--episode", type=int, help="episode index (default: all)")
     replay.add_argument("--rerun-save", metavar="FILE.rrd", help="write an .rrd file instead of spawning a viewer")
+    info = sub.add_parser("info", help="summary of a dataset, a folder of robot bags or one bag")
+    info.add_argument("dir", help="dataset folder, folder of rosbag2 bags, or one bag")
+    info.add_argument("--json", action="store_true", help="print the summary as JSON")
     pre = sub.add_parser("pretrain", help="pretrain fingertip sensor encoders (PROPRA or a baseline)")
     pre.add_argument("--data", required=True, help="dataset folder")
     pre.add_argument("--method", required=True, choices=["propra", "image", "image-pair", "none"])
@@ -252,8 +282,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "pretrain": _cmd_pretrain,
-                "train": _cmd_train, "eval": _cmd_eval, "analyze": _cmd_analyze, "bench": _cmd_bench}
+    commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "info": _cmd_info,
+                "pretrain": _cmd_pretrain, "train": _cmd_train, "eval": _cmd_eval, "analyze": _cmd_analyze,
+                "bench": _cmd_bench}
     try:
         if args.verb in NOT_BUILT:
             return _not_built(args.verb)
