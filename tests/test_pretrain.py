@@ -208,6 +208,7 @@ def test_pretrain_bad_input(tiny_dataset, tmp_path, capsys):
     shutil.copytree(tiny_dataset / "episode_0000", single / "episode_0000")
     assert main(["pretrain", "--data", str(single), "--method", "propra", "--out", str(tmp_path / "y")]) == 2
     assert "1 episode(s) are too few for a train/validation split" in capsys.readouterr().err
+    (tmp_path / "nothing").mkdir()
     assert main(["analyze", "--encoders", str(tmp_path / "nothing"), "--data", str(tiny_dataset),
                  "--out", str(tmp_path / "a.json")]) == 2
     assert "no config.json" in capsys.readouterr().err

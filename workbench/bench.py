@@ -84,13 +84,12 @@ def _expert_stats(args: tuple[str, list[int]]) -> list[dict]:
 
 def bench_experts(episodes: int = 50, workers: int = 2, tasks: list[str] | None = None) -> list[dict]:
     """Scripted-expert success rate and episode statistics per task (both cores by default)."""
-    from concurrent.futures import ProcessPoolExecutor
-
     from .tasks import task_names
+    from .workers import worker_pool
 
     names = tasks or task_names()
     jobs = [(n, list(range(k, episodes, workers))) for n in names for k in range(workers)]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with worker_pool(workers) as pool:
         rows = list(pool.map(_expert_stats, jobs))
     summary = []
     for name in names:
@@ -164,11 +163,14 @@ def _pretrain_throughput(args: tuple[str, str, int, int]) -> dict:
 def bench_pretrain(steps: int = 5) -> list[dict]:
     """Each configuration in a fresh process, so peak memory is its own."""
     import multiprocessing as mp
+    import os
+
+    from .workers import init_worker
 
     jobs = [("quick", "propra", steps, 0), ("paper", "propra", max(2, steps // 2), 0), ("quick", "image", 2, 0)]
     ctx = mp.get_context("spawn")
     out = []
     for job in jobs:
-        with ctx.Pool(1) as pool:
+        with ctx.Pool(1, initializer=init_worker, initargs=(os.getpid(),)) as pool:
             out.append(pool.apply(_pretrain_throughput, (job,)))
     return out

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 import numpy as np
 from .bullet import pb
 
+SIZE_RANGE = (8, 2048)          # pixels, per side: what TinyRenderer and the bags handle
+
 
 @dataclass
 class CameraConfig:
@@ -24,8 +26,9 @@ class CameraConfig:
     target: tuple[float, float, float] = (0.48, 0.0, 0.06)
 
     def __post_init__(self):
-        if not (8 <= self.width <= 2048 and 8 <= self.height <= 2048):
-            raise ValueError(f"camera resolution {self.width}x{self.height} outside 8..2048")
+        lo, hi = SIZE_RANGE
+        if not (lo <= self.width <= hi and lo <= self.height <= hi):
+            raise ValueError(f"camera resolution {self.width}x{self.height} outside {lo}..{hi}")
 
 
 def default_cameras(size: int = 224) -> dict[str, CameraConfig]:

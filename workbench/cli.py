@@ -7,9 +7,11 @@ import json
 import sys
 from pathlib import Path
 
+from .cliargs import Parser, fail, int_range, os_error_line, out_dir, out_file, seed
 from .errors import WorkbenchError
 
 NOT_BUILT = ("train", "eval", "run")
+MAX_WORKERS = 64
 
 
 def _print_table(rows: list[dict]) -> None:
@@ -38,13 +40,23 @@ def _cmd_collect(args) -> int:
     from .collect import CollectConfig, collect_scripted
     from .tasks import load_task
 
+    from .display import require_display, require_viewer
+
     load_task(args.task)                      # unknown task: list the valid ones, exit 2
     if args.headless and args.device != "scripted":
         raise WorkbenchError(f"--headless needs --device scripted; --device {args.device} is operated in the window")
-    cfg = CollectConfig(task=args.task, out=Path(args.out), episodes=args.episodes, device=args.device,
+    if args.device != "scripted":
+        require_display(f"--device {args.device}", "use --device scripted --headless")
+        if args.workers != 1:
+            raise WorkbenchError("--workers applies to --device scripted only")
+    elif not args.headless:
+        require_display("--device scripted without --headless", "add --headless")
+    if args.rerun:
+        require_viewer()
+    cfg = CollectConfig(task=args.task, out=args.out, episodes=args.episodes, device=args.device,
                         seed=args.seed, image_size=args.image_size, image_format=args.image_format,
                         workers=args.workers, keep_failures=args.keep_failures, rerun=args.rerun,
-                        rerun_save=Path(args.rerun_save) if args.rerun_save else None)
+                        rerun_save=args.rerun_save)
     if args.device == "scripted" and args.headless:
         summary = collect_scripted(cfg)
     else:
@@ -56,36 +68,45 @@ def _cmd_collect(args) -> int:
 
 
 def _cmd_replay(args) -> int:
+    from .display import require_viewer
     from .replay import replay
 
-    replay(Path(args.dir), episode=args.episode, spawn=args.rerun_save is None,
-           save=Path(args.rerun_save) if args.rerun_save else None)
+    if args.rerun_save is None:
+        require_viewer()
+    replay(Path(args.dir), episode=args.episode, spawn=args.rerun_save is None, save=args.rerun_save)
     return 0
 
 
 def _cmd_pretrain(args) -> int:
+    from .display import require_viewer
     from .learn.pretrain import pretrain
 
-    overrides = {"epochs": args.epochs, "image_epochs": args.epochs} if args.epochs else {}
-    s = pretrain(Path(args.data), args.method, Path(args.out), preset=args.preset, seed=args.seed,
+    if args.rerun:
+        require_viewer()
+    overrides = {"epochs": args.epochs, "image_epochs": args.epochs} if args.epochs is not None else {}
+    s = pretrain(Path(args.data), args.method, args.out, preset=args.preset, seed=args.seed,
                  image_weights=Path(args.image_weights) if args.image_weights else None, rerun=args.rerun,
-                 rerun_save=Path(args.rerun_save) if args.rerun_save else None, overrides=overrides)
-    if s["epochs"]:
+                 rerun_save=args.rerun_save, overrides=overrides, overwrite=args.overwrite)
+    if s["method"] == "none":
+        print(f"{s['out']}: untrained encoders saved (method none)")
+    elif not s["checkpoint"]:
+        print(f"{s['out']}: interrupted in epoch 1, before the first checkpoint: no encoders saved")
+    else:
         print(f"{s['out']}: {s['method']} pretrained {s['epochs']} epochs; validation InfoNCE "
               f"{s['initial_val_loss']:.3f} at init (log batch = {s['log_val_batch']:.3f}) -> {s['best_val_loss']:.3f} "
-              f"best at epoch {s['best_epoch']}" + (" (interrupted)" if s.get("interrupted") else ""))
-    else:
-        print(f"{s['out']}: untrained encoders saved (method none)")
-    if "image_encoder" in s and s["image_encoder"] != "none":
+              f"best at epoch {s['best_epoch']}" + (" (interrupted; best checkpoint kept)" if s["interrupted"] else ""))
+    if s.get("image_encoder", "none") != "none":
         print(f"image encoder: {s['image_encoder']}")
+    if s["interrupted"]:
+        print("workbench pretrain: interrupted", file=sys.stderr)
+        return 130
     return 0
 
 
 def _cmd_analyze(args) -> int:
     from .learn.probes import analyze, format_rows
 
-    result = analyze(Path(args.encoders), Path(args.data), Path(args.holdout) if args.holdout else None,
-                     Path(args.out))
+    result = analyze(Path(args.encoders), Path(args.data), Path(args.holdout) if args.holdout else None, args.out)
     print(format_rows(result))
     print(f"wrote {args.out}")
     return 0
@@ -123,11 +144,13 @@ def _not_built(verb: str) -> int:
 def _add_rerun_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--rerun", action="store_true", help="stream to a Rerun viewer (spawned or connected)")
-    g.add_argument("--rerun-save", metavar="FILE.rrd", help="log to an .rrd file (works headless)")
+    g.add_argument("--rerun-save", metavar="FILE.rrd", type=out_file, help="log to an .rrd file (works headless)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    from .cameras import SIZE_RANGE
+
+    parser = Parser(
         prog="workbench",
         description="Teleoperation, data collection, PROPRA pretraining, diffusion-policy training and "
                     "rollout evaluation for a simulated UR5e with fingertip tactile and proximity sensors.")
@@ -137,27 +160,31 @@ def build_parser() -> argparse.ArgumentParser:
     collect = sub.add_parser("collect", help="collect demonstrations (keyboard, 3D mouse or scripted expert)")
     collect.add_argument("--task", required=True, help="task name (see `workbench tasks`)")
     collect.add_argument("--device", required=True, choices=["keyboard", "spacemouse", "scripted"])
-    collect.add_argument("--episodes", type=int, required=True, help="episodes the folder should hold")
-    collect.add_argument("--out", required=True, help="dataset folder (created, or topped up if it exists)")
-    collect.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    collect.add_argument("--episodes", type=int_range(1), required=True, help="episodes the folder should hold")
+    collect.add_argument("--out", type=out_dir, required=True, help="dataset folder (created, or topped up if it exists)")
+    collect.add_argument("--seed", type=seed, default=0, help="seed of the first episode (default 0)")
     collect.add_argument("--headless", action="store_true",
                          help="no window (scripted device only; without it the window shows the expert at work)")
-    collect.add_argument("--image-size", type=int, default=224, help="camera resolution, square (default 224)")
+    collect.add_argument("--image-size", type=int_range(*SIZE_RANGE), default=224,
+                         help=f"camera resolution, square, {SIZE_RANGE[0]}..{SIZE_RANGE[1]} (default 224)")
     collect.add_argument("--image-format", choices=["jpeg", "png"], default="jpeg")
-    collect.add_argument("--workers", type=int, default=1, help="scripted: parallel processes (default 1)")
+    collect.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=1,
+                         help="scripted: parallel processes (default 1)")
     collect.add_argument("--keep-failures", action="store_true", help="scripted: also save failed episodes")
     _add_rerun_flags(collect)
     replay = sub.add_parser("replay", help="replay a recorded episode into Rerun")
     replay.add_argument("dir", help="dataset folder")
-    replay.add_argument("--episode", type=int, help="episode index (default: all)")
-    replay.add_argument("--rerun-save", metavar="FILE.rrd", help="write an .rrd file instead of spawning a viewer")
+    replay.add_argument("--episode", type=int_range(0), help="episode index (default: all)")
+    replay.add_argument("--rerun-save", metavar="FILE.rrd", type=out_file,
+                        help="write an .rrd file instead of spawning a viewer")
     pre = sub.add_parser("pretrain", help="pretrain fingertip sensor encoders (PROPRA or a baseline)")
     pre.add_argument("--data", required=True, help="dataset folder")
     pre.add_argument("--method", required=True, choices=["propra", "image", "image-pair", "none"])
-    pre.add_argument("--out", required=True, help="run folder to write")
+    pre.add_argument("--out", type=out_dir, required=True, help="run folder to write (new or empty)")
+    pre.add_argument("--overwrite", action="store_true", help="replace the run that --out holds")
     pre.add_argument("--preset", choices=["quick", "paper"], default="quick")
-    pre.add_argument("--seed", type=int, default=0)
-    pre.add_argument("--epochs", type=int, help="override the preset's number of epochs")
+    pre.add_argument("--seed", type=seed, default=0)
+    pre.add_argument("--epochs", type=int_range(1), help="override the preset's number of epochs")
     pre.add_argument("--image-weights", help="ImageNet ResNet-18 weights (torchvision names; .safetensors or .pt)")
     _add_rerun_flags(pre)
     sub.add_parser("train", help="train a diffusion policy")
@@ -166,20 +193,24 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--encoders", required=True, help="a `workbench pretrain` run folder")
     ana.add_argument("--data", required=True, help="demonstration dataset folder")
     ana.add_argument("--holdout", help="recordings of policy execution, probed without refitting")
-    ana.add_argument("--out", required=True, help="JSON file to write")
+    ana.add_argument("--out", type=out_file, required=True, help="JSON file to write")
     sub.add_parser("run", help="train and evaluate every condition for a task, print the paper's tables")
     bench = sub.add_parser("bench", help="speed benchmarks")
     bench.add_argument("what", choices=["sim", "experts", "pretrain", "policy", "all"],
                        help="sim: control steps/s; experts: scripted-expert success and episode statistics; "
                             "pretrain: training samples/s, loading share and peak memory")
     bench.add_argument("--json", action="store_true", help="print a JSON list instead of a table")
-    bench.add_argument("--steps", type=int, default=300, help="sim: control steps per configuration (default 300)")
-    bench.add_argument("--episodes", type=int, default=50, help="experts: seeds per task (default 50)")
-    bench.add_argument("--workers", type=int, default=2, help="experts: processes (default 2)")
+    bench.add_argument("--steps", type=int_range(1), default=300,
+                       help="sim: control steps per configuration (default 300)")
+    bench.add_argument("--episodes", type=int_range(1), default=50, help="experts: seeds per task (default 50)")
+    bench.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=2, help="experts: processes (default 2)")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Exit codes: 0 done; 1 a check failed; 2 bad input or a fault, named on one stderr line;
+    130 interrupted (finished work kept). Every verb's errors meet here: a WorkbenchError or an
+    OSError (read-only, not a folder, full disk ...) is one line, never a traceback."""
     args = build_parser().parse_args(argv)
     commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "pretrain": _cmd_pretrain,
                 "analyze": _cmd_analyze, "bench": _cmd_bench}
@@ -188,8 +219,9 @@ def main(argv: list[str] | None = None) -> int:
             return _not_built(args.verb)
         return commands[args.verb](args)
     except WorkbenchError as e:
-        print(f"workbench {args.verb}: error: {e}", file=sys.stderr)
-        return 2
+        return fail(args.verb, str(e))
+    except OSError as e:
+        return fail(args.verb, os_error_line(e))
     except KeyboardInterrupt:
         print(f"workbench {args.verb}: interrupted", file=sys.stderr)
         return 130

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import datetime
 import shutil
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from .phases import contact_onset
 from .rerun_log import RerunLogger, log_live_step
 from .robot import ARM_JOINTS, FINGER_JOINTS
 from .tasks import Task, load_task
+from .workers import worker_pool
 from .world import World, WorldConfig
 
 
@@ -150,65 +150,61 @@ def _progress(total: int, initial: int, desc: str):
 def collect_scripted(cfg: CollectConfig) -> dict:
     """Record expert episodes until the folder holds `cfg.episodes`; returns a summary."""
     task = load_task(cfg.task)
-    ds = DatasetWriter(cfg.out, cfg.settings())
-    start = ds.count
-    attempts, failures = 0, 0
-    bar = _progress(cfg.episodes, start, f"collect {cfg.task}")
-    logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
+    with DatasetWriter(cfg.out, cfg.settings()) as ds:
+        start = ds.count
+        attempts, failures = 0, 0
+        bar = _progress(cfg.episodes, start, f"collect {cfg.task}")
+        logger = None
 
-    def handle(seed: int, record: dict, success: bool, path: Path) -> None:
-        nonlocal attempts, failures
-        attempts += 1
-        if success or cfg.keep_failures:
-            ds.add(path, record)
-            bar.update(1)
-        else:
-            failures += 1
-            ds.discard(path)
-            ds.skip_seed(seed)
-        bar.set_postfix(failed=failures)
+        def handle(seed: int, record: dict, success: bool, path: Path) -> None:
+            nonlocal attempts, failures
+            attempts += 1
+            if success or cfg.keep_failures:
+                ds.add(path, record)
+                bar.update(1)
+            else:
+                failures += 1
+                ds.discard(path)
+                ds.skip_seed(seed)
+            bar.set_postfix(failed=failures)
 
-    try:
-        if cfg.workers == 1 or cfg.episodes - start <= 1 or logger is not None:
-            world = make_world(cfg.image_size)
-            try:
-                while ds.count < cfg.episodes:
-                    seed = ds.next_seed
-                    path = ds.tmp_path(seed)
-                    record, result = record_episode(world, task, seed, path, cfg.image_format, logger=logger,
-                                                    episode_index=ds.count)
-                    handle(seed, record, result.success, path)
-            finally:
-                world.close()
-        else:
-            _collect_parallel(cfg, ds, handle)
-    finally:
-        bar.close()
-        if logger is not None:
-            logger.close()
-    return {"out": str(cfg.out), "task": cfg.task, "episodes": ds.count, "added": ds.count - start,
-            "attempts": attempts, "failures": failures}
+        try:
+            logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
+            if cfg.workers == 1 or cfg.episodes - start <= 1 or logger is not None:
+                world = make_world(cfg.image_size)
+                try:
+                    while ds.count < cfg.episodes:
+                        seed = ds.next_seed
+                        path = ds.tmp_path(seed)
+                        record, result = record_episode(world, task, seed, path, cfg.image_format, logger=logger,
+                                                        episode_index=ds.count)
+                        handle(seed, record, result.success, path)
+                finally:
+                    world.close()
+            else:
+                _collect_parallel(cfg, ds, handle)
+        finally:
+            bar.close()
+            if logger is not None:
+                logger.close()
+        return {"out": str(cfg.out), "task": cfg.task, "episodes": ds.count, "added": ds.count - start,
+                "attempts": attempts, "failures": failures}
 
 
 def _collect_parallel(cfg: CollectConfig, ds: DatasetWriter, handle) -> None:
     """Seeds go to worker processes in order; results are saved in seed order, so the dataset is
     the same whatever the number of workers. Only as many seeds as episodes still missing are in
-    flight, so no finished work is thrown away at the end."""
+    flight, so no finished work is thrown away at the end. The workers die with this process;
+    on Ctrl-C or an error they are stopped at once (their episodes in progress are lost)."""
     next_seed = ds.next_seed
     pending: dict[int, tuple] = {}
-    with ProcessPoolExecutor(cfg.workers, initializer=_init_worker, initargs=(cfg.task, cfg.image_size)) as pool:
-        try:
-            while ds.count < cfg.episodes:
-                while len(pending) < min(2 * cfg.workers, cfg.episodes - ds.count):
-                    path = ds.tmp_path(next_seed)
-                    pending[next_seed] = (pool.submit(_record_seed, (next_seed, str(path), cfg.image_format)), path)
-                    next_seed += 1
-                seed = min(pending)
-                future, path = pending.pop(seed)
-                _, record, success = future.result()
-                handle(seed, record, success, path)
-        finally:
-            for future, _ in pending.values():
-                future.cancel()
-            pool.shutdown(wait=True, cancel_futures=True)
-            ds.remove_temporaries()
+    with worker_pool(cfg.workers, _init_worker, (cfg.task, cfg.image_size)) as pool:
+        while ds.count < cfg.episodes:
+            while len(pending) < min(2 * cfg.workers, cfg.episodes - ds.count):
+                path = ds.tmp_path(next_seed)
+                pending[next_seed] = (pool.submit(_record_seed, (next_seed, str(path), cfg.image_format)), path)
+                next_seed += 1
+            seed = min(pending)
+            future, path = pending.pop(seed)
+            _, record, success = future.result()
+            handle(seed, record, success, path)

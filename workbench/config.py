@@ -88,5 +88,7 @@ def load_toml(path: Path) -> dict:
             return tomllib.load(f)
     except FileNotFoundError:
         raise WorkbenchError(f"{path}: file not found") from None
+    except UnicodeDecodeError as e:
+        raise WorkbenchError(f"{path}: not UTF-8 text (byte {e.start})") from None
     except tomllib.TOMLDecodeError as e:
         raise WorkbenchError(f"{path}: not valid TOML: {e}") from None

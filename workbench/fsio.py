@@ -1,20 +1,46 @@
-"""Atomic file writes: the one way every artifact reaches the disk.
+"""Files in and out: atomic writes, checked reads of primary files, and folder write locks.
 
-A file is written to a temporary sibling, flushed to disk and renamed over its destination, so a
-reader (or a crash, Ctrl-C or a full disk) sees either the old whole file or the new whole file,
-never half of one. Every verb writes through these helpers.
+Writes: a file is written to a temporary sibling, flushed to disk and renamed over its
+destination, so a reader (or a crash, Ctrl-C or a full disk) sees either the old whole file or
+the new whole file, never half of one. Every verb writes its artifacts through these helpers.
+
+Reads: a primary file (a run's config, normaliser or weights, a dataset's index) that is
+damaged is one WorkbenchError line naming the file and what is wrong, never a traceback.
+
+Locks: a folder being written (a dataset, a run) is locked by its writer; a second writer is
+refused with the holder's pid. The lock is the kernel's (flock), so it is released however the
+holder ends, kill -9 included.
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import json
 import os
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
+
+from .errors import WorkbenchError
+
+LOCK_NAME = ".lock"
+
+
+@contextlib.contextmanager
+def naming(path: Path) -> Iterator[None]:
+    """OSErrors raised inside that name no file (a full disk while a stream is written) name
+    `path`, so the CLI can say which file could not be written."""
+    try:
+        yield
+    except OSError as e:
+        if e.filename is None:
+            e.filename = str(path)
+        raise
 
 
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
-    """Call `write(tmp)` to produce the file at a temporary path, then rename it to `path`."""
+    """Call `write(tmp)` to produce the file at a temporary path, then rename it to `path`.
+    An OSError names `path` (not the temporary file)."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
@@ -22,8 +48,10 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as e:
         tmp.unlink(missing_ok=True)
+        if isinstance(e, OSError) and e.filename in (None, str(tmp)):
+            e.filename, e.filename2 = str(path), None
         raise
 
 
@@ -48,3 +76,100 @@ def atomic_savefig(path: Path, fig, **kwargs) -> None:
     """A matplotlib figure, atomically (the format follows `path`'s suffix)."""
     fmt = Path(path).suffix.lstrip(".") or "png"
     atomic_write(path, lambda tmp: fig.savefig(tmp, format=fmt, **kwargs))
+
+
+# --- checked reads -------------------------------------------------------------------------
+
+def read_json(path: Path, keys: tuple[str, ...] = ()) -> dict:
+    """A JSON object holding at least `keys`. Anything else (truncated, not UTF-8, `{}`, a bare
+    string, a list) is a WorkbenchError naming the file; a missing file is FileNotFoundError."""
+    path = Path(path)
+    raw = path.read_bytes()
+    try:
+        data = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as e:
+        raise WorkbenchError(f"{path}: damaged, not UTF-8 text (byte {e.start})") from None
+    except json.JSONDecodeError as e:
+        what = "empty" if not raw.strip() else f"not valid JSON ({e.msg} at line {e.lineno} column {e.colno})"
+        raise WorkbenchError(f"{path}: damaged, {what}") from None
+    if not isinstance(data, dict):
+        raise WorkbenchError(f"{path}: damaged, expected a JSON object, got {type(data).__name__} {_short(data)}")
+    missing = [k for k in keys if k not in data]
+    if missing:
+        raise WorkbenchError(f"{path}: damaged, missing key(s) {', '.join(map(repr, missing))}")
+    return data
+
+
+def read_safetensors(path: Path) -> dict:
+    """The tensors of a safetensors file; a damaged one is a WorkbenchError naming the file."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(2, "No such file", str(path))
+    try:
+        return load_file(str(path))
+    except (SafetensorError, ValueError, RuntimeError) as e:
+        raise WorkbenchError(f"{path}: damaged, not a readable safetensors file ({_first_line(e)})") from None
+
+
+def _short(value, limit: int = 40) -> str:
+    text = json.dumps(value)
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
+def _first_line(e: BaseException) -> str:
+    lines = str(e).strip().splitlines()
+    return lines[0] if lines else type(e).__name__
+
+
+# --- folder locks --------------------------------------------------------------------------
+
+class FolderLock:
+    """An exclusive write lock on a folder, held from construction until `release()` (or the
+    process' end). The folder is created if missing; the lock file `.lock` holds the pid."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        path = self.folder / LOCK_NAME
+        self._file = open(path, "a+")
+        try:
+            fcntl.flock(self._file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            self._file.seek(0)
+            holder = self._file.read().strip() or "unknown"
+            self._file.close()
+            raise WorkbenchError(f"{self.folder} is being written by another workbench process (pid {holder}); "
+                                 "wait for it to finish or stop it") from None
+        self._file.seek(0)
+        self._file.truncate()
+        self._file.write(str(os.getpid()))
+        self._file.flush()
+
+    @property
+    def held(self) -> bool:
+        return not self._file.closed
+
+    def release(self) -> None:
+        if self.held:
+            self._file.close()               # closing the descriptor releases the flock
+
+    def __enter__(self) -> "FolderLock":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+
+def lock_holder(folder: Path) -> str | None:
+    """The pid holding `folder`'s write lock, or None if nobody writes it now."""
+    path = Path(folder) / LOCK_NAME
+    if not path.is_file():
+        return None
+    with open(path) as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return f.read().strip() or "unknown"
+    return None

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .data.dataset import episode_dirs, load_dataset
+from .data.dataset import dataset_bags, load_dataset
 from .errors import WorkbenchError
 from .rerun_log import RerunLogger, log_recorded_episode
 
 
 def replay(root: Path, episode: int | None = None, spawn: bool = True, save: Path | None = None) -> int:
     """Returns the number of episodes logged."""
-    dirs = episode_dirs(root)
+    dirs = dataset_bags(root)
     if episode is not None and not 0 <= episode < len(dirs):
         raise WorkbenchError(f"--episode {episode} out of range: {root} holds episodes 0..{len(dirs) - 1}")
     ds = load_dataset(root, images=True)

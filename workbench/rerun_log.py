@@ -30,6 +30,14 @@ def blueprint() -> rrb.Blueprint:
         column_shares=[1, 2]))
 
 
+def spawn_viewer(rec: rr.RecordingStream, **kwargs) -> None:
+    """Stream `rec` to a viewer: connect to a running one, or spawn the viewer of this
+    interpreter's environment; a WorkbenchError where none can start."""
+    from .display import require_viewer
+    exe = require_viewer()
+    rr.spawn(executable_path=str(exe) if exe else None, recording=rec, **kwargs)
+
+
 class RerunLogger:
     """One recording stream; `spawn` opens/connects a viewer, `save` writes an .rrd file headless."""
 
@@ -39,7 +47,7 @@ class RerunLogger:
             Path(save).parent.mkdir(parents=True, exist_ok=True)
             self.rec.save(str(save), default_blueprint=blueprint())
         if spawn:
-            self.rec.spawn(default_blueprint=blueprint())
+            spawn_viewer(self.rec, default_blueprint=blueprint())
         self.last_phase = None
 
     def _time(self, episode: int, step: int, seconds: float) -> None:

@@ -185,16 +185,17 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
         raise WorkbenchError(f"cannot open the teleop window ({e}); on a machine without a display use "
                              "--device scripted --headless") from None
     pg = window.pg
-    if spacemouse is not None:
-        spacemouse.connect()
     device = spacemouse or keyboard
-    ds = DatasetWriter(cfg.out, cfg.settings())
-    start = ds.count
-    logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
-    clock = pg.time.Clock()
-    frame, quit_requested = 0, False
-    saved, discarded = 0, 0
+    ds = logger = None
     try:
+        if spacemouse is not None:
+            spacemouse.connect()
+        ds = DatasetWriter(cfg.out, cfg.settings())
+        start = ds.count
+        logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
+        clock = pg.time.Clock()
+        frame, quit_requested = 0, False
+        saved, discarded = 0, 0
         while ds.count < cfg.episodes and not quit_requested:
             seed = ds.next_seed
             loop = EpisodeLoop(world, task, seed, None if watch else device,
@@ -291,5 +292,7 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
         device.close()
         if logger is not None:
             logger.close()
+        if ds is not None:
+            ds.close()
     return {"out": str(cfg.out), "task": cfg.task, "episodes": ds.count, "added": ds.count - start,
             "saved": saved, "failures": discarded}

@@ -18,6 +18,7 @@ from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from ..errors import WorkbenchError
+from ..fsio import naming
 
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
 T = TYPESTORE.types
@@ -82,7 +83,8 @@ class BagWriter:
         self.last_ns = 0
 
     def _write(self, topic: str, ns: int, msg) -> None:
-        self.writer.write(self.conn[topic], ns, TYPESTORE.serialize_cdr(msg, TOPICS[topic]))
+        with naming(self.path):                   # a full disk names the bag being written
+            self.writer.write(self.conn[topic], ns, TYPESTORE.serialize_cdr(msg, TOPICS[topic]))
         self.last_ns = max(self.last_ns, ns)
 
     def write_step(self, obs, action: np.ndarray) -> None:
@@ -109,7 +111,8 @@ class BagWriter:
 
     def close(self, record: dict) -> None:
         self._write("/episode", self.last_ns, T["std_msgs/msg/String"](data=json.dumps(record, sort_keys=True)))
-        self.writer.close()
+        with naming(self.path):
+            self.writer.close()
 
     def abort(self) -> None:
         try:

@@ -1,7 +1,8 @@
 """A dataset folder: one rosbag2 per episode, an index, atomic writes, resume, cached reading.
 
     DIR/
-      index.json            summary: task, settings, one row per saved episode (rebuilt if stale)
+      index.json            summary: task, settings, one row per saved episode (reconciled with the bags)
+      .lock                 held by the collection writing the folder (a second one is refused)
       episode_0000/         a complete rosbag2 (metadata.yaml + .mcap)
       episode_0001/
       .tmp-<seed>/          an episode being recorded; renamed when complete, removed on restart
@@ -22,12 +23,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import WorkbenchError
-from ..fsio import atomic_write_json
+from ..fsio import FolderLock, atomic_write, atomic_write_json, read_json
 from ..phases import contact_onset, phase_labels
 from .bag import EpisodeData, read_bag
 
 INDEX = "index.json"
 CACHE_VERSION = 1
+# Settings a folder keeps for all its episodes: a top-up must ask for the same (name as shown).
+KEPT_SETTINGS = {"task": "task", "image_size": "--image-size", "image_format": "--image-format"}
 
 
 def episode_dirs(root: Path) -> list[Path]:
@@ -40,31 +43,35 @@ def summarize(name: str, record: dict) -> dict:
 
 
 class DatasetWriter:
-    """Adds episodes to a dataset folder; reopening a folder resumes it."""
+    """Adds episodes to a dataset folder; reopening a folder resumes it. The folder is locked
+    for writing until `close()` (a second collection into it is refused); its settings (task,
+    image size and format) are fixed by its first collection, so a top-up never mixes them."""
 
     def __init__(self, root: Path, settings: dict):
         self.root = Path(root)
-        self.root.mkdir(parents=True, exist_ok=True)
-        self.remove_temporaries()                       # episodes a crash left unfinished
-        self.index = self._load_index(settings)
-        self._save_index()
+        self.lock = FolderLock(self.root)               # creates the folder; refuses a second writer
+        try:
+            self.remove_temporaries()                   # episodes a crash left unfinished
+            self.index = self._load_index(settings)
+            self._save_index()
+        except BaseException:
+            self.lock.release()
+            raise
 
     def _load_index(self, settings: dict) -> dict:
         path = self.root / INDEX
         index = {"settings": settings, "episodes": [], "next_seed": settings.get("seed", 0)}
         if path.is_file():
-            try:
-                old = json.loads(path.read_text())
-            except json.JSONDecodeError:
-                old = None                              # rebuilt from the bags below
-            if old:
-                for key in ("task",):
-                    if old["settings"].get(key) != settings.get(key):
-                        raise WorkbenchError(f"{self.root} holds a {key} {old['settings'].get(key)!r} dataset; "
-                                             f"asked to collect {settings.get(key)!r}")
-                index["next_seed"] = max(index["next_seed"], old.get("next_seed", 0))
-                index["episodes"] = old.get("episodes", [])
-        # Reconcile with the folders actually present (an index write may have been cut short).
+            old = _read_index(path)
+            for key, label in KEPT_SETTINGS.items():
+                was, asked = old["settings"].get(key), settings.get(key)
+                if None not in (was, asked) and was != asked:
+                    raise WorkbenchError(f"{self.root} holds a {label} {was!r} dataset; asked to collect {asked!r} "
+                                         f"(top it up with the same {label}, or collect into another folder)")
+            index["settings"] = {**settings, **old["settings"]}
+            index["next_seed"] = max(index["next_seed"], old.get("next_seed", 0))
+            index["episodes"] = old["episodes"]
+        # Reconcile with the folders actually present (episodes added by hand, or a lost index).
         known = {e["name"]: e for e in index["episodes"]}
         rows = []
         for d in episode_dirs(self.root):
@@ -118,6 +125,35 @@ class DatasetWriter:
     def remove_temporaries(self) -> None:
         for stale in self.root.glob(".tmp-*"):
             shutil.rmtree(stale, ignore_errors=True)
+
+    def close(self) -> None:
+        """Remove what an interrupted episode left and release the folder."""
+        if self.lock.held:
+            self.remove_temporaries()
+        self.lock.release()
+
+    def __enter__(self) -> "DatasetWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _read_index(path: Path) -> dict:
+    """index.json, checked: it is a primary file (settings, seeds tried), so a damaged one is an
+    error naming it rather than a silent rebuild that would forget the settings."""
+    hint = "; delete it to rebuild the index from the bags"
+    try:
+        index = read_json(path, ("settings", "episodes"))
+    except WorkbenchError as e:
+        raise WorkbenchError(f"{e}{hint}") from None
+    ok = (isinstance(index["settings"], dict) and isinstance(index["episodes"], list)
+          and all(isinstance(e, dict) and isinstance(e.get("name"), str) and isinstance(e.get("seed"), int)
+                  for e in index["episodes"])
+          and isinstance(index.get("next_seed", 0), int))
+    if not ok:
+        raise WorkbenchError(f"{path}: damaged, settings/episodes/next_seed do not have the expected form{hint}")
+    return index
 
 
 # --- reading ---------------------------------------------------------------------------------
@@ -187,11 +223,10 @@ def _load_cached(bag: Path, cache: Path, images: bool, image_size: int | None) -
                     cams = {c: z[f"image_{c}"] for c in json.loads(str(z["cameras"]))}
                     return Episode(bag.name, json.loads(str(z["record"])), z["state"], z["action"], z["joints"],
                                    z["step_ns"], sensors, cams)
-        except (OSError, KeyError, ValueError):
-            pass                                     # unreadable cache: decode the bag again
+        except Exception:   # noqa: BLE001 - a derived file: whatever is wrong with it, it is rebuilt below
+            pass
     data: EpisodeData = read_bag(bag, images=images)
     cams = {c: _resize(v, image_size) if image_size else v for c, v in data.images.items()}
-    cache.mkdir(exist_ok=True)
     arrays = {"key": key, "record": json.dumps(data.record), "state": data.state, "action": data.action,
               "joints": data.joints, "step_ns": data.step_ns, "modalities": json.dumps(list(data.sensors)),
               "cameras": json.dumps(list(cams))}
@@ -199,10 +234,17 @@ def _load_cached(bag: Path, cache: Path, images: bool, image_size: int | None) -
         arrays[f"sensor_t_{m}"], arrays[f"sensor_v_{m}"] = t, v
     for c, v in cams.items():
         arrays[f"image_{c}"] = v
-    tmp = path.with_suffix(".tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, path)
+    try:
+        cache.mkdir(exist_ok=True)
+        atomic_write(path, lambda tmp: _savez(tmp, arrays))
+    except OSError:
+        pass                # a read-only dataset or a full disk: read the bag every time instead
     return Episode(bag.name, data.record, data.state, data.action, data.joints, data.step_ns, data.sensors, cams)
+
+
+def _savez(path: Path, arrays: dict) -> None:
+    with open(path, "wb") as f:          # a file object: np.savez would append .npz to a path
+        np.savez(f, **arrays)
 
 
 @dataclass
@@ -215,16 +257,25 @@ class Dataset:
         return len(self.episodes)
 
 
+def dataset_bags(root: Path) -> list[Path]:
+    """The episode bags of a dataset folder; a path that is not one says what it is instead."""
+    root = Path(root)
+    if not root.exists():
+        raise WorkbenchError(f"dataset folder {root} does not exist")
+    if not root.is_dir():
+        raise WorkbenchError(f"{root} is a file, not a dataset folder")
+    bags = episode_dirs(root)
+    if not bags:
+        raise WorkbenchError(f"dataset folder {root} holds no episode_* bags")
+    return bags
+
+
 def load_dataset(root: Path, images: bool = True, image_size: int | None = None, skip_bad: bool = False,
                  expect_channels: dict[str, int] | None = None) -> Dataset:
     """Read every episode bag of a folder (through the cache). With `skip_bad`, bags that fail to
     load are left out and listed in `skipped`; otherwise the first bad bag is an error."""
     root = Path(root)
-    if not root.is_dir():
-        raise WorkbenchError(f"dataset folder {root} does not exist")
-    bags = episode_dirs(root)
-    if not bags:
-        raise WorkbenchError(f"dataset folder {root} holds no episode_* bags")
+    bags = dataset_bags(root)
     episodes, skipped = [], []
     for bag in bags:
         try:

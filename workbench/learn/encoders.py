@@ -134,17 +134,20 @@ class ResNet18GN(nn.Module):
         from pathlib import Path
 
         from ..errors import WorkbenchError
+        from ..fsio import read_safetensors
         path = Path(path)
         if not path.is_file():
             raise WorkbenchError(f"--image-weights {path}: file not found")
-        try:
-            if path.suffix == ".safetensors":
-                from safetensors.torch import load_file
-                state = load_file(str(path))
-            else:
+        if path.suffix == ".safetensors":
+            state = read_safetensors(path)
+        else:
+            try:
                 state = torch.load(path, map_location="cpu", weights_only=True)
-        except Exception as e:   # noqa: BLE001
-            raise WorkbenchError(f"--image-weights {path}: cannot be read ({e})") from None
+            except Exception:   # noqa: BLE001 - torch's own message is six lines of advice to unpickle
+                state = None
+            if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+                raise WorkbenchError(f"--image-weights {path}: not a weights-only PyTorch state dict "
+                                     "(expected torchvision resnet18 weights, .safetensors or .pt/.pth)")
         own = self.state_dict()
         usable = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
         if len(usable) < len(own) // 2:

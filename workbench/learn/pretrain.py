@@ -13,18 +13,18 @@ curve.json and curve.png; optionally a Rerun recording of losses and embeddings.
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file, save_file
-
 from .. import __version__
+from ..config import from_dict
 from ..data.dataset import Episode, load_dataset
 from ..errors import WorkbenchError
+from ..fsio import atomic_save_safetensors, atomic_savefig, atomic_write_json, read_json, read_safetensors
+from ..runs import RunFolder, require_run
 from .contrastive import BatchSampler, Objective, propra_weights
 from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig
 from .samples import MODALITIES, Normalizer, Samples, build_samples, sensor_histories, split_episodes
@@ -32,6 +32,7 @@ from .samples import MODALITIES, Normalizer, Samples, build_samples, sensor_hist
 METHODS = ("propra", "image", "image-pair", "none")
 IMAGE_METHODS = ("image", "image-pair")
 CHANNELS = {"tactile": 3, "proximity": 6}
+RUN_FILES = ("config.json", "normalizer.json", "encoders.safetensors")      # what a usable run holds
 
 
 @dataclass
@@ -58,6 +59,13 @@ class PretrainConfig:
     weight_factor: float = 4.0
     image_size: int = 224
     cameras: tuple[str, ...] = ("hand", "front")
+
+    def __post_init__(self):
+        for name in ("epochs", "batch", "history", "stride", "horizon", "action_stride"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.image_epochs is not None and self.image_epochs < 1:
+            raise ValueError(f"image_epochs must be at least 1, got {self.image_epochs}")
 
     def epochs_for(self, method: str) -> int:
         return self.image_epochs if method in IMAGE_METHODS and self.image_epochs else self.epochs
@@ -128,14 +136,24 @@ def train_step(models: dict, objective: Objective, opt: torch.optim.Optimizer, b
 
 def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: int = 0,
              image_weights: Path | None = None, rerun: bool = False, rerun_save: Path | None = None,
-             progress: bool = True, overrides: dict | None = None) -> dict:
+             progress: bool = True, overrides: dict | None = None, overwrite: bool = False) -> dict:
+    """Pretrain into the run folder `out` (refused if it holds another run, unless `overwrite`).
+    Ctrl-C during training keeps the best checkpoint so far and returns with `interrupted` set
+    (`checkpoint` says whether one was reached); the folder's run.json records which."""
     if method not in METHODS:
         raise WorkbenchError(f"--method {method!r} unknown; expected one of: {', '.join(METHODS)}")
     if preset not in PRESETS:
         raise WorkbenchError(f"--preset {preset!r} unknown; expected one of: {', '.join(PRESETS)}")
-    cfg = dataclasses.replace(PRESETS[preset], **(overrides or {}))
-    out = Path(out)
     uses_images = method in IMAGE_METHODS
+    if image_weights is not None and not uses_images:
+        raise WorkbenchError(f"--image-weights applies to the image-anchored methods ({', '.join(IMAGE_METHODS)}); "
+                             f"--method {method} has no image encoder")
+    try:
+        cfg = dataclasses.replace(PRESETS[preset], **(overrides or {}))
+    except ValueError as e:
+        raise WorkbenchError(str(e)) from None
+    out = Path(out)
+    run = RunFolder(out, "pretrain", overwrite=overwrite)       # refused now, before any work
     ds = load_dataset(data, images=uses_images, image_size=cfg.image_size if uses_images else None,
                       expect_channels=CHANNELS)
     if uses_images:
@@ -158,18 +176,18 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
         if image_weights is not None:
             n = models["image"].backbone.load_pretrained(image_weights)
             image_init = f"ImageNet weights from {image_weights} ({n} tensors)"
-    out.mkdir(parents=True, exist_ok=True)
     meta = {
-        "method": method, "preset": preset, "seed": seed, "data": str(data), "software": f"workbench {__version__}",
+        "method": method, "preset": preset, "seed": seed, "software": f"workbench {__version__}",
+        # The data's identity is its resolved path (not the path as typed) and its task.
+        "data": str(Path(data).resolve()), "task": dataset_task(ds),
         "config": dataclasses.asdict(cfg), "anchor_dim": int(samples.anchor.shape[1]), "channels": CHANNELS,
         "train_episodes": [samples.names[i] for i in train_eps], "val_episodes": [samples.names[i] for i in val_eps],
         "samples": {"train": int(len(train)), "val": int(len(val))}, "image_encoder": image_init,
     }
 
-    def save(state: dict, extra: dict) -> None:
-        save_file(state, str(out / "encoders.safetensors"))
-        (out / "normalizer.json").write_text(json.dumps(norm.to_json()))
-        (out / "config.json").write_text(json.dumps({**meta, **extra}, indent=1))
+    def save_checkpoint(extra: dict) -> None:
+        atomic_save_safetensors(out / "encoders.safetensors", _state_dict(models, objective))
+        atomic_write_json(out / "config.json", {**meta, **extra})
 
     # Fixed validation batches; InfoNCE is measured at the training batch size where possible.
     val_bs = min(cfg.batch, len(val))
@@ -184,70 +202,85 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
             m.train()
         return float(np.mean(losses))
 
-    if method == "none":          # untrained encoders for transfer: nothing to align against
-        save(_state_dict(models, objective), {"best_epoch": 0, "best_val_loss": None})
-        return {"method": method, "epochs": 0, "best_epoch": 0, "best_val_loss": None, "out": str(out)}
-    curve = [{"epoch": 0, "train_loss": None, "val_loss": validate(), "temperature": float(objective.tau.detach())}]
-    summary = {"method": method, "initial_val_loss": curve[0]["val_loss"], "log_val_batch": float(np.log(val_bs)),
-               "image_encoder": image_init}
+    with run:
+        atomic_write_json(out / "normalizer.json", norm.to_json())
+        if method == "none":          # untrained encoders for transfer: nothing to align against
+            save_checkpoint({"best_epoch": 0, "best_val_loss": None})
+            run.finish()
+            return {"method": method, "epochs": 0, "best_epoch": 0, "best_val_loss": None, "interrupted": False,
+                    "checkpoint": True, "out": str(out)}
+        logger = _rerun_logger(rerun, rerun_save)
+        curve = [{"epoch": 0, "train_loss": None, "val_loss": validate(), "temperature": float(objective.tau.detach())}]
+        summary = {"method": method, "initial_val_loss": curve[0]["val_loss"],
+                   "log_val_batch": float(np.log(val_bs)), "image_encoder": image_init}
 
-    rng = np.random.default_rng(seed)
-    weights = None
-    if method == "propra":
-        tac, prox = samples.sensors["tactile"][train, -1], samples.sensors["proximity"][train, -1]
-        weights = propra_weights(tac, samples.resting["tactile"][train], prox, samples.episode[train],
-                                 cfg.weight_factor)
-    sampler = BatchSampler(samples.episode[train], samples.step[train], cfg.batch, rng, weights,
-                           cfg.hard_fraction if method == "propra" else 0.0)
-    params = [p for m in models.values() for p in m.parameters()] + list(objective.parameters())
-    opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-    logger = _rerun_logger(rerun, rerun_save)
-    epochs = cfg.epochs_for(method)
-    best, best_epoch, interrupted = np.inf, 0, False
-    load_s = step_s = 0.0
-    from tqdm import tqdm
-    bar = tqdm(range(1, epochs + 1), desc=f"pretrain {method}", unit="epoch", disable=not progress, dynamic_ncols=True)
-    try:
-        for epoch in bar:
-            losses = []
-            for idx in sampler:
-                t0 = time.perf_counter()
-                batch = batcher(train[idx])
-                t1 = time.perf_counter()
-                losses.append(train_step(models, objective, opt, batch))
-                t2 = time.perf_counter()
-                load_s += t1 - t0
-                step_s += t2 - t0
-            v = validate()
-            curve.append({"epoch": epoch, "train_loss": float(np.mean(losses)), "val_loss": v,
-                          "temperature": float(objective.tau.detach())})
-            if v < best:
-                best, best_epoch = v, epoch
-                save(_state_dict(models, objective), {"best_epoch": best_epoch, "best_val_loss": best})
-            bar.set_postfix(train=f"{curve[-1]['train_loss']:.3f}", val=f"{v:.3f}", tau=f"{float(objective.tau.detach()):.3f}")
-            if logger is not None:
-                logger.set_time("epoch", sequence=epoch)
-                import rerun as rr
-                logger.log("pretrain/loss/train", rr.Scalars(curve[-1]["train_loss"]))
-                logger.log("pretrain/loss/val", rr.Scalars(v))
-                logger.log("pretrain/temperature", rr.Scalars(float(objective.tau.detach())))
-    except KeyboardInterrupt:
-        interrupted = True           # the best checkpoint so far is on disk
-    finally:
-        bar.close()
-    _write_curve(out, curve)
-    meta_extra = {"best_epoch": best_epoch, "best_val_loss": best, "interrupted": interrupted,
-                  "load_share": load_s / max(step_s, 1e-9)}
-    (out / "config.json").write_text(json.dumps({**meta, **meta_extra}, indent=1))
+        rng = np.random.default_rng(seed)
+        weights = None
+        if method == "propra":
+            tac, prox = samples.sensors["tactile"][train, -1], samples.sensors["proximity"][train, -1]
+            weights = propra_weights(tac, samples.resting["tactile"][train], prox, samples.episode[train],
+                                     cfg.weight_factor)
+        sampler = BatchSampler(samples.episode[train], samples.step[train], cfg.batch, rng, weights,
+                               cfg.hard_fraction if method == "propra" else 0.0)
+        params = [p for m in models.values() for p in m.parameters()] + list(objective.parameters())
+        opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
+        epochs = cfg.epochs_for(method)
+        best, best_epoch, interrupted = None, 0, False
+        load_s = step_s = 0.0
+        from tqdm import tqdm
+        bar = tqdm(range(1, epochs + 1), desc=f"pretrain {method}", unit="epoch", disable=not progress,
+                   dynamic_ncols=True)
+        try:
+            for epoch in bar:
+                losses = []
+                for idx in sampler:
+                    t0 = time.perf_counter()
+                    batch = batcher(train[idx])
+                    t1 = time.perf_counter()
+                    losses.append(train_step(models, objective, opt, batch))
+                    t2 = time.perf_counter()
+                    load_s += t1 - t0
+                    step_s += t2 - t0
+                v = validate()
+                curve.append({"epoch": epoch, "train_loss": float(np.mean(losses)), "val_loss": v,
+                              "temperature": float(objective.tau.detach())})
+                if best is None or v < best:
+                    best, best_epoch = v, epoch
+                    save_checkpoint({"best_epoch": best_epoch, "best_val_loss": best})
+                bar.set_postfix(train=f"{curve[-1]['train_loss']:.3f}", val=f"{v:.3f}",
+                                tau=f"{float(objective.tau.detach()):.3f}")
+                if logger is not None:
+                    logger.set_time("epoch", sequence=epoch)
+                    import rerun as rr
+                    logger.log("pretrain/loss/train", rr.Scalars(curve[-1]["train_loss"]))
+                    logger.log("pretrain/loss/val", rr.Scalars(v))
+                    logger.log("pretrain/temperature", rr.Scalars(float(objective.tau.detach())))
+        except KeyboardInterrupt:
+            interrupted = True           # the best checkpoint so far (if any) is on disk
+        finally:
+            bar.close()
+        _write_curve(out, curve)
+        meta_extra = {"best_epoch": best_epoch, "best_val_loss": best, "interrupted": interrupted,
+                      "epochs_done": len(curve) - 1, "load_share": load_s / max(step_s, 1e-9)}
+        atomic_write_json(out / "config.json", {**meta, **meta_extra})
+        run.finish("interrupted" if interrupted else "complete")
     if logger is not None:
-        _log_embeddings(logger, out, samples, val_eps, method)
+        if best_epoch:
+            _log_embeddings(logger, out, samples, val_eps, method)
         logger.flush()
     return {**summary, "best_val_loss": best, "best_epoch": best_epoch, "epochs": len(curve) - 1,
-            "interrupted": interrupted, "load_share": meta_extra["load_share"], "out": str(out)}
+            "interrupted": interrupted, "checkpoint": best_epoch > 0, "load_share": meta_extra["load_share"],
+            "out": str(out)}
+
+
+def dataset_task(ds) -> str | list[str] | None:
+    """The task of a dataset's episodes (a sorted list if they mix tasks)."""
+    tasks = sorted({str(ep.record.get("task")) for ep in ds.episodes})
+    return tasks[0] if len(tasks) == 1 else tasks
 
 
 def _write_curve(out: Path, curve: list[dict]) -> None:
-    (out / "curve.json").write_text(json.dumps(curve, indent=1))
+    atomic_write_json(out / "curve.json", curve)
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -260,7 +293,7 @@ def _write_curve(out: Path, curve: list[dict]) -> None:
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(out / "curve.png", dpi=100)
+    atomic_savefig(out / "curve.png", fig, dpi=100)
     plt.close(fig)
 
 
@@ -272,7 +305,8 @@ def _rerun_logger(spawn: bool, save: Path | None):
     if save is not None:
         rec.save(str(save))
     if spawn:
-        rec.spawn()
+        from ..rerun_log import spawn_viewer
+        spawn_viewer(rec)
     return rec
 
 
@@ -308,25 +342,35 @@ class Encoders:
 
 
 def load_encoders(run: Path) -> Encoders:
+    """A finished (or interrupted, with a checkpoint) pretraining run; anything else, or a damaged
+    file in it, is a WorkbenchError naming the run or the file."""
     run = Path(run)
-    for name in ("config.json", "normalizer.json", "encoders.safetensors"):
-        if not (run / name).is_file():
-            raise WorkbenchError(f"--encoders {run}: no {name} (expected the folder of a `workbench pretrain` run)")
-    meta = json.loads((run / "config.json").read_text())
+    require_run(run, "pretrain", RUN_FILES, flag="--encoders")
+    meta = read_json(run / "config.json", ("method", "seed", "config", "anchor_dim"))
+    if not isinstance(meta["config"], dict):
+        raise WorkbenchError(f"{run / 'config.json'}: damaged, 'config' is not an object")
     fields = {f.name for f in dataclasses.fields(PretrainConfig)}
-    raw = {k: (tuple(v) if isinstance(v, list) else v) for k, v in meta["config"].items() if k in fields}
-    cfg = PretrainConfig(**raw)
-    state = load_file(str(run / "encoders.safetensors"))
+    cfg = from_dict(PretrainConfig, {k: v for k, v in meta["config"].items() if k in fields},
+                    str(run / "config.json"), "config")
+    try:
+        normalizer = Normalizer.from_json(read_json(run / "normalizer.json", ("mean", "std")))
+    except (TypeError, ValueError, AttributeError, KeyError) as e:
+        raise WorkbenchError(f"{run / 'normalizer.json'}: damaged, unexpected content ({e})") from None
+    path = run / "encoders.safetensors"
+    state = read_safetensors(path)
     sensors = {}
     for m in MODALITIES:
         enc = SensorEncoder(cfg.sensor_encoder(m))
         own = {k[len(m) + 1:]: v for k, v in state.items() if k.startswith(m + ".")}
-        try:
-            enc.load_state_dict(own)
-        except RuntimeError as e:
-            raise WorkbenchError(f"--encoders {run}: {m} encoder weights do not fit its config ({e})") from None
+        expected = enc.state_dict()
+        wrong = sorted(k for k in expected.keys() | own.keys()
+                       if k not in own or k not in expected or own[k].shape != expected[k].shape)
+        if wrong:
+            raise WorkbenchError(f"{path}: the {m} encoder's weights do not fit config.json "
+                                 f"({len(wrong)} tensors missing, extra or of another shape, e.g. {m}.{wrong[0]})")
+        enc.load_state_dict(own)
         sensors[m] = enc
-    return Encoders(run, meta, cfg, Normalizer.from_json(json.loads((run / "normalizer.json").read_text())), sensors)
+    return Encoders(run, meta, cfg, normalizer, sensors)
 
 
 def _log_embeddings(rec, out: Path, samples: Samples, val_eps: np.ndarray, method: str) -> None:

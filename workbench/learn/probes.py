@@ -17,7 +17,6 @@ Ridge features are centred, not scaled; the penalty is fixed (1.0).
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,8 +24,9 @@ import numpy as np
 
 from ..data.dataset import Dataset, load_dataset
 from ..errors import WorkbenchError
+from ..fsio import atomic_write_json
 from ..phases import APPROACH_STEPS, CONTACT
-from .pretrain import CHANNELS, Encoders, load_encoders
+from .pretrain import CHANNELS, Encoders, dataset_task, load_encoders
 
 RIDGE_ALPHA = 1.0
 
@@ -124,13 +124,22 @@ def analyze(encoders: Path, data: Path, holdout: Path | None = None, out: Path |
     }
     ttc = {name: cv_r2(x, app.ttc, app.episode) for name, x in feats.items()}
     # Held-out episodes: the run's validation episodes if this is its data, else all of them.
+    # Data identity is by resolved path, so it does not depend on the working directory.
     names = [ep.name for ep in ds.episodes]
     held = [names.index(n) for n in enc.meta.get("val_episodes", []) if n in names]
     same_data = Path(enc.meta.get("data", "")).resolve() == Path(data).resolve()
     held = held if (same_data and held) else list(range(len(ds.episodes)))
+    task, run_task = dataset_task(ds), enc.meta.get("task")
+    notes = []
+    if run_task is not None and run_task != task:
+        notes.append(f"the encoders were pretrained on {run_task} data and are probed on {task} data")
+    if not same_data:
+        notes.append(f"--data is not the run's own data: retrieval uses all {len(held)} episodes, "
+                     "not the run's validation episodes")
     result = {
-        "task": ds.episodes[0].record.get("task"), "method": enc.meta["method"], "encoders": str(encoders),
-        "data": str(data), "episodes": len(ds.episodes), "approach_samples": int(len(app.ttc)),
+        "task": task, "method": enc.meta["method"], "encoders": str(encoders), "encoders_task": run_task,
+        "data": str(Path(data).resolve()), "same_data": same_data, "notes": notes,
+        "episodes": len(ds.episodes), "approach_samples": int(len(app.ttc)),
         "ttc_r2": {"proximity_embedding": ttc["embedding"], "tactile_embedding": ttc["tactile_embedding"],
                    "raw_proximity": ttc["raw"], "untrained_encoder": ttc["untrained"]},
         "retrieval": {"episodes": [names[i] for i in held], **retrieval(enc, ds, held),
@@ -140,7 +149,7 @@ def analyze(encoders: Path, data: Path, holdout: Path | None = None, out: Path |
         result["holdout"] = _holdout(enc, app, feats["embedding"], Path(holdout))
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
-        Path(out).write_text(json.dumps(result, indent=1))
+        atomic_write_json(Path(out), result)
     return result
 
 
@@ -160,7 +169,7 @@ def format_rows(result: dict) -> str:
     """Table III row (TTC R²) and the retrieval figure's value for one run."""
     t, r = result["ttc_r2"], result["retrieval"]
     fmt = lambda v: "   -  " if v is None else f"{v:6.3f}"   # noqa: E731
-    lines = [
+    lines = [f"note: {n}" for n in result.get("notes", [])] + [
         "Time to contact before contact, R² (Table III)",
         f"{'task':12s} {'method':11s} {'proximity':>9s} {'tactile':>8s} {'untrained':>9s} {'raw':>7s}",
         f"{str(result['task']):12s} {result['method']:11s} {fmt(t['proximity_embedding']):>9s} "

@@ -23,7 +23,7 @@ def load_task_file(path: Path) -> Task:
     path = Path(path)
     data = load_toml(path)
     kind = data.get("kind")
-    if kind not in KINDS:
+    if not isinstance(kind, str) or kind not in KINDS:
         raise WorkbenchError(f"{path}: kind {kind!r} unknown; expected one of: {', '.join(KINDS)}")
     return KINDS[kind](path.stem, path, dict(data))
 

@@ -65,6 +65,22 @@ class ExpertTiming:
         return out
 
 
+@dataclass
+class TaskMeta:
+    """The top-level keys of a task file, typed like its tables."""
+    kind: str
+    title: str
+    summary: str
+    time_limit_s: float
+
+    def __post_init__(self):
+        if self.time_limit_s <= 0:
+            raise ValueError(f"time_limit_s must be positive, got {self.time_limit_s:g}")
+
+
+META_KEYS = tuple(TaskMeta.__dataclass_fields__)
+
+
 def yaw_quat(yaw: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
 
@@ -83,15 +99,8 @@ class Task(abc.ABC):
     def __init__(self, name: str, path: Path, data: dict):
         self.name = name
         self.path = path
-        meta = {k: data.pop(k) for k in ("kind", "title", "summary", "time_limit_s") if k in data}
-        for key in ("title", "summary", "time_limit_s"):
-            if key not in meta:
-                raise WorkbenchError(f"{path}: missing key {key!r}")
-        self.title = str(meta["title"])
-        self.summary = str(meta["summary"])
-        self.time_limit_s = float(meta["time_limit_s"])
-        if self.time_limit_s <= 0:
-            raise WorkbenchError(f"{path}: time_limit_s must be positive, got {self.time_limit_s}")
+        meta = from_dict(TaskMeta, {k: data.pop(k) for k in META_KEYS if k in data}, str(path))
+        self.title, self.summary, self.time_limit_s = meta.title, meta.summary, meta.time_limit_s
         self.config = from_dict(self.Config, data, str(path))
 
     # --- scene ------------------------------------------------------------------------------

@@ -1,0 +1,122 @@
+"""Argument checking at parse time, for every verb: ranges, output paths, one-line errors.
+
+A verb's arguments are known good before it creates anything: numeric flags carry their range in
+their `type=` (and in the error message), output paths are checked for what can be known without
+writing, and every argparse error is ONE stderr line `workbench <verb>: error: ...`, exit 2.
+
+    p = sub.add_parser("train")                  # sub-parsers inherit `Parser`
+    p.add_argument("--epochs", type=int_range(1))
+    p.add_argument("--min-success", type=float_range(0.0, 1.0))
+    p.add_argument("--out", type=out_dir)        # a folder to create or reuse
+    p.add_argument("--junit", type=out_file)     # a file to write
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Callable, NoReturn
+
+from .errors import one_line
+
+SEED_MAX = 2**31 - 1      # numpy, torch and pybullet all accept it; seeds count up from it per episode
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (no usage block), exit 2. `add_subparsers`
+    passes the class on, so every verb's parser behaves the same."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+
+def _describe(lo: float | None, hi: float | None, kind: str) -> str:
+    if lo is None and hi is None:
+        return kind
+    if lo is not None and hi is not None:
+        return f"{kind} in {lo}..{hi}"
+    return f"{kind} >= {lo}" if lo is not None else f"{kind} <= {hi}"
+
+
+def int_range(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
+    """argparse type: an integer in [lo, hi] (either bound may be open)."""
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            value = None
+        if value is None or (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"expected an {_describe(lo, hi, 'integer')}, got {text!r}")
+        return value
+    parse.__name__ = "integer"
+    return parse
+
+
+def float_range(lo: float | None = None, hi: float | None = None) -> Callable[[str], float]:
+    """argparse type: a finite number in [lo, hi] (either bound may be open)."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value) or (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise argparse.ArgumentTypeError(f"expected a {_describe(lo, hi, 'number')}, got {text!r}")
+        return value
+    parse.__name__ = "number"
+    return parse
+
+
+seed = int_range(0, SEED_MAX)
+
+
+def _existing_ancestor(path: Path) -> Path:
+    return next(p for p in (path, *path.parents) if p.exists())
+
+
+def _check_creatable(path: Path) -> None:
+    """What can be known without writing: the nearest existing ancestor is a writable folder."""
+    above = _existing_ancestor(path.parent.absolute())
+    if not above.is_dir():
+        raise argparse.ArgumentTypeError(f"{path}: {above} is a file, not a folder")
+    if not os.access(above, os.W_OK):
+        raise argparse.ArgumentTypeError(f"{path}: {above} is not writable")
+
+
+def out_dir(text: str) -> Path:
+    """argparse type: a folder to write into (created if missing; an existing one is reused)."""
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{path} is a file, expected a folder")
+    if path.is_dir():
+        if not os.access(path, os.W_OK):
+            raise argparse.ArgumentTypeError(f"{path} is not writable")
+    else:
+        _check_creatable(path)
+    return path
+
+
+def out_file(text: str) -> Path:
+    """argparse type: a file to write (replaced if it exists; its folder is created if missing)."""
+    path = Path(text)
+    if path.is_dir():
+        raise argparse.ArgumentTypeError(f"{path} is a folder, expected a file name")
+    _check_creatable(path)
+    return path
+
+
+def os_error_line(e: OSError) -> str:
+    """'PATH: the OS's reason' (both paths of a failed rename or copy)."""
+    reason = e.strerror or str(e)
+    if e.filename is not None and e.filename2 is not None:
+        return one_line(f"{e.filename} -> {e.filename2}: {reason}")
+    if e.filename is not None:
+        return one_line(f"{e.filename}: {reason}")
+    return one_line(str(e))
+
+
+def fail(verb: str, message: str) -> int:
+    print(f"workbench {verb}: error: {one_line(message)}", file=sys.stderr)
+    return 2
