@@ -127,34 +127,43 @@ class ResNet18GN(nn.Module):
         x = self.layer4(self.layer3(self.layer2(self.layer1(x))))
         return x.mean(dim=(2, 3))
 
-    def load_pretrained(self, path) -> int:
-        """Load ImageNet weights saved from torchvision's resnet18 (safetensors or a weights-only
-        torch file). BatchNorm affine parameters initialise the GroupNorm ones; running statistics
-        and the classifier are ignored. Returns the number of tensors loaded."""
-        from pathlib import Path
-
+    def load_pretrained(self, weights, source: str = "") -> int:
+        """Load ImageNet weights saved from torchvision's resnet18 (a path, see
+        `read_resnet18_weights`, or the tensors it read from `source`). BatchNorm affine parameters initialise
+        the GroupNorm ones; running statistics and the classifier are ignored. Returns the number
+        of tensors loaded."""
         from ..errors import WorkbenchError
-        from ..fsio import read_safetensors
-        path = Path(path)
-        if not path.is_file():
-            raise WorkbenchError(f"--image-weights {path}: file not found")
-        if path.suffix == ".safetensors":
-            state = read_safetensors(path)
-        else:
-            try:
-                state = torch.load(path, map_location="cpu", weights_only=True)
-            except Exception:   # noqa: BLE001 - torch's own message is six lines of advice to unpickle
-                state = None
-            if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
-                raise WorkbenchError(f"--image-weights {path}: not a weights-only PyTorch state dict "
-                                     "(expected torchvision resnet18 weights, .safetensors or .pt/.pth)")
+        if not isinstance(weights, dict):
+            weights, source = read_resnet18_weights(weights), source or str(weights)
         own = self.state_dict()
-        usable = {k: v for k, v in state.items() if k in own and own[k].shape == v.shape}
+        usable = {k: v for k, v in weights.items() if k in own and own[k].shape == v.shape}
         if len(usable) < len(own) // 2:
-            raise WorkbenchError(f"--image-weights {path}: only {len(usable)} of {len(own)} tensors match a "
+            raise WorkbenchError(f"--image-weights {source}: only {len(usable)} of {len(own)} tensors match a "
                                  "torchvision resnet18 state dict")
         self.load_state_dict(usable, strict=False)
         return len(usable)
+
+
+def read_resnet18_weights(path) -> dict[str, torch.Tensor]:
+    """The tensors of an `--image-weights` file (.safetensors, or a weights-only torch file);
+    anything else is one WorkbenchError line (not torch's advice to unpickle)."""
+    from pathlib import Path
+
+    from ..errors import WorkbenchError
+    from ..fsio import read_safetensors
+    path = Path(path)
+    if not path.is_file():
+        raise WorkbenchError(f"--image-weights {path}: file not found")
+    if path.suffix == ".safetensors":
+        return read_safetensors(path)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:   # noqa: BLE001 - torch's own message is six lines of advice to unpickle
+        state = None
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise WorkbenchError(f"--image-weights {path}: not a weights-only PyTorch state dict "
+                             "(expected torchvision resnet18 weights, .safetensors or .pt/.pth)")
+    return state
 
 
 IMAGENET_MEAN = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)

@@ -26,7 +26,7 @@ from ..errors import WorkbenchError
 from ..fsio import atomic_save_safetensors, atomic_savefig, atomic_write_json, read_json, read_safetensors
 from ..runs import RunFolder, require_run
 from .contrastive import BatchSampler, Objective, propra_weights
-from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig
+from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig, read_resnet18_weights
 from .samples import MODALITIES, Normalizer, Samples, build_samples, sensor_histories, split_episodes
 
 METHODS = ("propra", "image", "image-pair", "none")
@@ -152,6 +152,7 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
         cfg = dataclasses.replace(PRESETS[preset], **(overrides or {}))
     except ValueError as e:
         raise WorkbenchError(str(e)) from None
+    image_state = read_resnet18_weights(image_weights) if image_weights is not None else None
     out = Path(out)
     run = RunFolder(out, "pretrain", overwrite=overwrite)       # refused now, before any work
     ds = load_dataset(data, images=uses_images, image_size=cfg.image_size if uses_images else None,
@@ -174,7 +175,7 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
     if uses_images:
         image_init = "random initialisation (no --image-weights given)"
         if image_weights is not None:
-            n = models["image"].backbone.load_pretrained(image_weights)
+            n = models["image"].backbone.load_pretrained(image_state, str(image_weights))
             image_init = f"ImageNet weights from {image_weights} ({n} tensors)"
     meta = {
         "method": method, "preset": preset, "seed": seed, "software": f"workbench {__version__}",
