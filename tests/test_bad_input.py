@@ -119,6 +119,18 @@ def test_numeric_flags_are_checked_before_anything_is_created(tiny_dataset, tmp_
     assert not (tmp_path / "out").exists()
 
 
+def test_range_types_say_the_range():
+    import argparse
+
+    from workbench.cliargs import float_range, int_range
+    assert int_range(1, 3)("3") == 3 and float_range(0.0, 1.0)("0.5") == 0.5
+    for parse, text, expected in [(float_range(0.0, 1.0), "1.5", "a number in 0.0..1.0, got '1.5'"),
+                                  (float_range(0.0), "nan", "a number >= 0.0, got 'nan'"),
+                                  (int_range(hi=9), "1e3", "an integer <= 9, got '1e3'")]:
+        with pytest.raises(argparse.ArgumentTypeError, match=re.escape(expected)):
+            parse(text)
+
+
 def test_argparse_errors_are_one_line_for_every_parser(tmp_path):
     assert_one_error(workbench("frob"), None, "", "invalid choice: 'frob'")
     assert_one_error(workbench("collect", "--task", "pick_cup"), None, "collect", "required: --device")
@@ -359,11 +371,11 @@ def test_damaged_index_is_one_line_from_a_subprocess(dataset):
     assert_one_error(proc, None, "collect", f"{dataset / 'index.json'}: damaged")
 
 
-def test_garbage_image_weights_are_one_line_without_torch_advice(tiny_dataset, tmp_path):
+def test_garbage_image_weights_are_one_line_without_torch_advice(tiny_dataset, tmp_path, capsys):
     (tmp_path / "w.pt").write_bytes(b"garbage, not a checkpoint")
-    proc = workbench("pretrain", "--data", tiny_dataset, "--method", "image", "--out", tmp_path / "r",
-                     "--image-weights", tmp_path / "w.pt")
-    line = assert_one_error(proc, None, "pretrain", f"--image-weights {tmp_path / 'w.pt'}: not a")
+    rc, err = in_process(capsys, "pretrain", "--data", tiny_dataset, "--method", "image", "--out", tmp_path / "r",
+                         "--image-weights", tmp_path / "w.pt")
+    line = assert_one_error(rc, err, "pretrain", f"--image-weights {tmp_path / 'w.pt'}: not a")
     assert "weights_only" not in line and not (tmp_path / "r").exists()
 
 
@@ -454,6 +466,15 @@ def test_topping_up_with_other_settings_is_refused(dataset, flags, expected, cap
     rc, err = in_process(capsys, "collect", *SCRIPTED[:-2], *flags, "--episodes", "4", "--out", dataset)
     assert_one_error(rc, err, "collect", expected)
     assert snapshot(dataset) == before
+
+
+def test_datasets_and_runs_do_not_share_a_folder(run_copy, dataset, capsys):
+    before = snapshot(run_copy)
+    rc, err = in_process(capsys, "collect", *SCRIPTED, "--episodes", "1", "--out", run_copy)
+    assert_one_error(rc, err, "collect", f"{run_copy} is a run folder (it holds run.json), not a dataset folder")
+    rc, err = in_process(capsys, "pretrain", "--data", dataset, "--method", "none", "--out", dataset, "--overwrite")
+    assert_one_error(rc, err, "pretrain", f"{dataset} is not empty", "holds no workbench run")
+    assert snapshot(run_copy) == before and len(list(dataset.glob("episode_*"))) == 3
 
 
 def test_image_weights_with_a_method_without_images_is_refused(tiny_dataset, tmp_path, capsys):

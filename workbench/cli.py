@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from .cliargs import Parser, fail, int_range, os_error_line, out_dir, out_file, seed
+from .cliargs import Parser, fail, int_range, os_error_line, out_dir, out_file, seed_int
 from .errors import WorkbenchError
 
 NOT_BUILT = ("train", "eval", "run")
@@ -38,17 +38,14 @@ def _cmd_tasks(args) -> int:
 
 def _cmd_collect(args) -> int:
     from .collect import CollectConfig, collect_scripted
-    from .tasks import load_task
-
     from .display import require_display, require_viewer
+    from .tasks import load_task
 
     load_task(args.task)                      # unknown task: list the valid ones, exit 2
     if args.headless and args.device != "scripted":
         raise WorkbenchError(f"--headless needs --device scripted; --device {args.device} is operated in the window")
     if args.device != "scripted":
         require_display(f"--device {args.device}", "use --device scripted --headless")
-        if args.workers != 1:
-            raise WorkbenchError("--workers applies to --device scripted only")
     elif not args.headless:
         require_display("--device scripted without --headless", "add --headless")
     if args.rerun:
@@ -162,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--device", required=True, choices=["keyboard", "spacemouse", "scripted"])
     collect.add_argument("--episodes", type=int_range(1), required=True, help="episodes the folder should hold")
     collect.add_argument("--out", type=out_dir, required=True, help="dataset folder (created, or topped up if it exists)")
-    collect.add_argument("--seed", type=seed, default=0, help="seed of the first episode (default 0)")
+    collect.add_argument("--seed", type=seed_int, default=0, help="seed of the first episode (default 0)")
     collect.add_argument("--headless", action="store_true",
                          help="no window (scripted device only; without it the window shows the expert at work)")
     collect.add_argument("--image-size", type=int_range(*SIZE_RANGE), default=224,
@@ -183,7 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--out", type=out_dir, required=True, help="run folder to write (new or empty)")
     pre.add_argument("--overwrite", action="store_true", help="replace the run that --out holds")
     pre.add_argument("--preset", choices=["quick", "paper"], default="quick")
-    pre.add_argument("--seed", type=seed, default=0)
+    pre.add_argument("--seed", type=seed_int, default=0)
     pre.add_argument("--epochs", type=int_range(1), help="override the preset's number of epochs")
     pre.add_argument("--image-weights", help="ImageNet ResNet-18 weights (torchvision names; .safetensors or .pt)")
     _add_rerun_flags(pre)

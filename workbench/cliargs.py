@@ -5,6 +5,7 @@ their `type=` (and in the error message), output paths are checked for what can 
 writing, and every argparse error is ONE stderr line `workbench <verb>: error: ...`, exit 2.
 
     p = sub.add_parser("train")                  # sub-parsers inherit `Parser`
+    p.add_argument("--seed", type=seed_int)
     p.add_argument("--epochs", type=int_range(1))
     p.add_argument("--min-success", type=float_range(0.0, 1.0))
     p.add_argument("--out", type=out_dir)        # a folder to create or reuse
@@ -22,7 +23,7 @@ from typing import Callable, NoReturn
 
 from .errors import one_line
 
-SEED_MAX = 2**31 - 1      # numpy, torch and pybullet all accept it; seeds count up from it per episode
+SEED_MAX = 2**31 - 1      # what numpy, torch and pybullet all accept as a seed
 
 
 class Parser(argparse.ArgumentParser):
@@ -69,7 +70,7 @@ def float_range(lo: float | None = None, hi: float | None = None) -> Callable[[s
     return parse
 
 
-seed = int_range(0, SEED_MAX)
+seed_int = int_range(0, SEED_MAX)       # --seed of every verb
 
 
 def _existing_ancestor(path: Path) -> Path:
@@ -103,6 +104,8 @@ def out_file(text: str) -> Path:
     path = Path(text)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{path} is a folder, expected a file name")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise argparse.ArgumentTypeError(f"{path} is not writable")
     _check_creatable(path)
     return path
 

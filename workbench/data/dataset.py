@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import WorkbenchError
 from ..fsio import FolderLock, atomic_write, atomic_write_json, read_json
 from ..phases import contact_onset, phase_labels
+from ..runs import MARKER as RUN_MARKER
 from .bag import EpisodeData, read_bag
 
 INDEX = "index.json"
@@ -49,6 +50,8 @@ class DatasetWriter:
 
     def __init__(self, root: Path, settings: dict):
         self.root = Path(root)
+        if (self.root / RUN_MARKER).is_file():
+            raise WorkbenchError(f"{self.root} is a run folder (it holds {RUN_MARKER}), not a dataset folder")
         self.lock = FolderLock(self.root)               # creates the folder; refuses a second writer
         try:
             self.remove_temporaries()                   # episodes a crash left unfinished
