@@ -158,26 +158,47 @@ def test_os_errors_after_parsing_meet_the_cli_boundary(dataset):
     assert len(list(dataset.glob("episode_*"))) == 3 and not list(dataset.glob(".tmp-*"))
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders; the not-a-folder cases stand in")
-def test_read_only_out_is_refused(tmp_path):
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o555)
-    try:
-        assert_one_error(workbench("collect", *SCRIPTED, "--episodes", "1", "--out", ro / "ds"), None, "collect",
-                         f"{ro} is not writable")
-    finally:
+@pytest.fixture
+def read_only(tmp_path):
+    """read_only(src) -> a read-only copy of the folder `src` (None: an empty one). Root writes
+    through chmod, so as root it is a tmpfs remounted read-only (skipped where mounting is not
+    allowed); otherwise chmod 555."""
+    ro, mounted = tmp_path / "ro", []
+
+    def make(src: Path | None = None) -> Path:
+        ro.mkdir()
+        if os.geteuid() == 0:
+            mount = ["mount", "-t", "tmpfs", "-o", "size=8m", "tmpfs", str(ro)]
+            if subprocess.run(mount, capture_output=True).returncode:
+                pytest.skip("root ignores chmod and cannot mount a read-only tmpfs here")
+            mounted.append(ro)
+        if src is not None:
+            shutil.copytree(src, ro, dirs_exist_ok=True, ignore=shutil.ignore_patterns(".cache", ".lock"))
+        if mounted:
+            subprocess.run(["mount", "-o", "remount,ro", str(ro)], check=True)
+        else:
+            ro.chmod(0o555)
+        return ro
+    yield make
+    if mounted:
+        subprocess.run(["umount", str(ro)], check=False)
+    elif ro.exists():
         ro.chmod(0o755)
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders; test_cache_that_cannot_be_made")
-def test_read_only_dataset_is_read_without_a_cache(dataset):
-    dataset.chmod(0o555)
-    try:
-        assert len(load_dataset(dataset, images=False)) == 3
-        assert not (dataset / ".cache").exists()
-    finally:
-        dataset.chmod(0o755)
+def test_read_only_out_is_refused(read_only, tiny_dataset):
+    ro = read_only()
+    assert_one_error(workbench("collect", *SCRIPTED, "--episodes", "1", "--out", ro / "ds"), None, "collect",
+                     f"{ro} is not writable")
+    assert_one_error(workbench("replay", tiny_dataset, "--rerun-save", ro / "x.rrd"), None, "replay",
+                     f"{ro} is not writable")
+
+
+def test_read_only_dataset_is_read_without_a_cache(read_only, dataset):
+    ro = read_only(dataset)
+    assert len(load_dataset(ro, images=False)) == 3 and not (ro / ".cache").exists()
+    assert_one_error(workbench("collect", *SCRIPTED, "--episodes", "4", "--out", ro), None, "collect",
+                     f"{ro} is not writable")
 
 
 def test_cache_that_cannot_be_made_falls_back_to_the_bags(dataset):
@@ -284,8 +305,8 @@ def test_ctrl_c_in_the_first_epoch_saves_no_encoders_and_says_so(tiny_dataset, t
     assert "before the first checkpoint: no encoders saved" in out.out and "untrained" not in out.out
     assert error_lines(out.err) == ["workbench pretrain: interrupted"]
     assert read_json(run / "run.json")["state"] == "interrupted" and not (run / "encoders.safetensors").exists()
-    assert main(["analyze", "--encoders", str(run), "--data", str(tiny_dataset), "--out", str(tmp_path / "a.json")]) == 2
-    assert_one_error(2, capsys.readouterr().err, "analyze", "was interrupted before it wrote encoders.safetensors")
+    rc, err = in_process(capsys, "analyze", "--encoders", run, "--data", tiny_dataset, "--out", tmp_path / "a.json")
+    assert_one_error(rc, err, "analyze", "was interrupted before it wrote encoders.safetensors")
     assert not (tmp_path / "a.json").exists()
 
 

@@ -158,7 +158,8 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--task", required=True, help="task name (see `workbench tasks`)")
     collect.add_argument("--device", required=True, choices=["keyboard", "spacemouse", "scripted"])
     collect.add_argument("--episodes", type=int_range(1), required=True, help="episodes the folder should hold")
-    collect.add_argument("--out", type=out_dir, required=True, help="dataset folder (created, or topped up if it exists)")
+    collect.add_argument("--out", type=out_dir, required=True,
+                         help="dataset folder (created, or topped up if it exists)")
     collect.add_argument("--seed", type=seed_int, default=0, help="seed of the first episode (default 0)")
     collect.add_argument("--headless", action="store_true",
                          help="no window (scripted device only; without it the window shows the expert at work)")

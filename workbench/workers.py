@@ -46,7 +46,8 @@ def init_worker(parent: int, initializer: Callable | None = None, initargs: tupl
 
 
 @contextlib.contextmanager
-def worker_pool(workers: int, initializer: Callable | None = None, initargs: tuple = ()) -> Iterator[ProcessPoolExecutor]:
+def worker_pool(workers: int, initializer: Callable | None = None,
+                initargs: tuple = ()) -> Iterator[ProcessPoolExecutor]:
     """A ProcessPoolExecutor whose workers die with this process and ignore Ctrl-C. Leaving the
     block normally waits for them; leaving it by an exception (Ctrl-C included) kills them at
     once, so their unfinished work is lost but nothing outlives the verb."""
