@@ -160,12 +160,7 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
         raise WorkbenchError(f"cannot open the teleop window ({e}); on a machine without a display use "
                              "--device scripted --headless") from None
     pg = window.pg
-    ds = DatasetWriter(cfg.out, cfg.settings())
-    start = ds.count
-    logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
-    clock = pg.time.Clock()
-    rate = LoopRate(world.config.control_hz)
-    frame, sim_steps, quit_requested = 0, 0, False
+    ds = logger = None
     counts = {"saved": 0, "discarded": 0, "failures": 0, "aborted": 0}
     notice, notice_until = None, 0.0
 
@@ -174,6 +169,12 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
         notice, notice_until = (text, color), time.monotonic() + NOTICE_S
 
     try:
+        ds = DatasetWriter(cfg.out, cfg.settings())
+        start = ds.count
+        logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
+        clock = pg.time.Clock()
+        rate = LoopRate(world.config.control_hz)
+        frame, sim_steps, quit_requested = 0, 0, False
         while ds.count < cfg.episodes and not quit_requested:
             seed = ds.next_seed
             loop = EpisodeLoop(world, task, seed, None if watch else device,
@@ -281,4 +282,6 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
         device.close()
         if logger is not None:
             logger.close()
+        if ds is not None:
+            ds.close()
     return {"out": str(cfg.out), "task": cfg.task, "episodes": ds.count, "added": ds.count - start, **counts}
