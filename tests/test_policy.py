@@ -165,21 +165,28 @@ def test_train_and_eval_bad_input(tiny_policy, tiny_dataset, tmp_path, capsys):
     from workbench.learn.pretrain import pretrain
     enc = tmp_path / "enc"
     pretrain(tiny_dataset, "none", enc, progress=False)
+    capsys.readouterr()
     cases = [
-        (["eval", "--policy", str(enc), "--task", "pick_cup", "--trials", "1"], "is not a policy run"),
-        (["eval", "--policy", str(tmp_path / "nothing"), "--task", "pick_cup", "--trials", "1"], "no config.json"),
+        (["eval", "--policy", str(enc), "--task", "pick_cup", "--trials", "1"], "holds a pretrain run (expected"),
+        (["eval", "--policy", str(tmp_path / "nothing"), "--task", "pick_cup", "--trials", "1"], "no such folder"),
         (["eval", "--policy", str(tiny_policy), "--task", "pick_sponge", "--trials", "1"],
          "trained on pick_cup data"),
         (["eval", "--policy", str(tiny_policy), "--task", "pick_cup", "--trials", "0"], "--trials"),
         (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--obs", "vision", "--encoders",
           str(enc)], "--obs vision takes no --encoders"),
+        (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--seed", "-1", "--no-encoders"],
+         "--seed"),
         (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p")], "needs --encoders RUN"),
-        (["train", "--data", str(tiny_dataset), "--out", str(tiny_policy), "--no-encoders"], "already holds"),
+        (["train", "--data", str(tiny_dataset), "--out", str(tiny_policy), "--no-encoders"], "already holds a train run (complete); pass --overwrite"),
         (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--encoders", str(tiny_policy)],
-         "no normalizer.json"),
+         "holds a train run (expected the folder of a `workbench pretrain` run)"),
     ]
     for argv, expected in cases:
-        assert main(argv) == 2, argv
+        try:
+            rc = main(argv)
+        except SystemExit as e:          # refused by the parser
+            rc = e.code
+        assert rc == 2, argv
         err = capsys.readouterr().err.strip()
         assert err.count("\n") == 0 and expected in err, (argv, err)
     assert not (tmp_path / "p").exists()

@@ -128,6 +128,7 @@ def _cmd_pretrain(args) -> int:
 
 
 def _cmd_train(args) -> int:
+    from .display import require_viewer
     from .learn.train import TrainingInterrupted, train
 
     if args.no_encoders and args.encoders:
@@ -135,10 +136,12 @@ def _cmd_train(args) -> int:
     if args.obs == "vision+sensors" and not (args.encoders or args.no_encoders):
         raise WorkbenchError("--obs vision+sensors needs --encoders RUN (a `workbench pretrain` run) or "
                              "--no-encoders (randomly initialised sensor encoders)")
+    if args.rerun:
+        require_viewer()
     try:
-        s = train(Path(args.data), Path(args.out), Path(args.encoders) if args.encoders else None, obs=args.obs,
-                  preset=args.preset, seed=args.seed, epochs=args.epochs, resume=args.resume, device=args.device,
-                  rerun=args.rerun, rerun_save=Path(args.rerun_save) if args.rerun_save else None)
+        s = train(Path(args.data), args.out, Path(args.encoders) if args.encoders else None, obs=args.obs,
+                  preset=args.preset, seed=args.seed, epochs=args.epochs, resume=args.resume,
+                  overwrite=args.overwrite, device=args.device, rerun=args.rerun, rerun_save=args.rerun_save)
     except TrainingInterrupted as e:
         s = e.summary
         print(f"workbench train: interrupted; {s['out']} keeps the checkpoint of epoch {s['epochs']} of {s['of']} "
@@ -150,13 +153,14 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_eval(args) -> int:
+    from .display import require_viewer
     from .evaluate import EvalConfig, evaluate
 
+    if args.rerun:
+        require_viewer()
     cfg = EvalConfig(policy=Path(args.policy), task=args.task, trials=args.trials, seed=args.seed,
-                     workers=args.workers, record=Path(args.record) if args.record else None,
-                     out=Path(args.out) if args.out else None, action_steps=args.action_steps,
-                     max_steps=args.max_steps, rerun=args.rerun,
-                     rerun_save=Path(args.rerun_save) if args.rerun_save else None)
+                     workers=args.workers, record=args.record, out=args.out, action_steps=args.action_steps,
+                     max_steps=args.max_steps, rerun=args.rerun, rerun_save=args.rerun_save)
     r = evaluate(cfg)
     rows = [{"seed": t["seed"], "success": "yes" if t["success"] else "no", "steps": t["steps"],
              "contact": "-" if t["contact_onset"] is None else t["contact_onset"],
@@ -262,15 +266,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_rerun_flags(pre)
     tr = sub.add_parser("train", help="train a diffusion policy")
     tr.add_argument("--data", required=True, help="dataset folder (demonstrations)")
-    tr.add_argument("--out", required=True, help="run folder to write")
+    tr.add_argument("--out", type=out_dir, required=True, help="run folder to write (new or empty)")
+    tr.add_argument("--overwrite", action="store_true", help="replace the run that --out holds")
     enc = tr.add_mutually_exclusive_group()
     enc.add_argument("--encoders", help="a `workbench pretrain` run: its sensor encoders and normaliser, fine-tuned")
     enc.add_argument("--no-encoders", action="store_true", help="randomly initialised sensor encoders")
     tr.add_argument("--obs", choices=["vision", "vision+sensors"], default="vision+sensors",
                     help="vision: cameras + q_t; vision+sensors: + tactile and proximity tokens (default)")
     tr.add_argument("--preset", choices=["quick", "paper"], default="quick")
-    tr.add_argument("--seed", type=int, default=0)
-    tr.add_argument("--epochs", type=int, help="override the preset's number of epochs")
+    tr.add_argument("--seed", type=seed_int, default=0)
+    tr.add_argument("--epochs", type=int_range(1), help="override the preset's number of epochs")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     tr.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                     help="auto: CUDA (bf16 autocast) when present, else CPU")
@@ -278,14 +283,15 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("eval", help="evaluate a policy by rollouts")
     ev.add_argument("--policy", required=True, help="a `workbench train` run folder")
     ev.add_argument("--task", required=True, help="task name (the policy's own)")
-    ev.add_argument("--trials", type=int, required=True, help="rollouts, one seed each")
-    ev.add_argument("--seed", type=int, help="first trial seed (default: past the training seeds, at least 1000)")
-    ev.add_argument("--workers", type=int, default=1, help="parallel processes (results identical to serial)")
-    ev.add_argument("--record", help="write each rollout as an episode bag into this dataset folder")
-    ev.add_argument("--out", help="folder for eval.json (default: the policy's run folder)")
-    ev.add_argument("--action-steps", type=int, help="actions executed per prediction (default: the run's, 8)")
-    ev.add_argument("--max-steps", type=int, help="cap each trial at this many control steps (default: the "
-                                                  "task's time limit)")
+    ev.add_argument("--trials", type=int_range(1), required=True, help="rollouts, one seed each")
+    ev.add_argument("--seed", type=seed_int, help="first trial seed (default: past the training seeds, at least 1000)")
+    ev.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=1,
+                    help="parallel processes (results identical to serial)")
+    ev.add_argument("--record", type=out_dir, help="write each rollout as an episode bag into this dataset folder")
+    ev.add_argument("--out", type=out_dir, help="folder for eval.json (default: the policy's run folder)")
+    ev.add_argument("--action-steps", type=int_range(1), help="actions executed per prediction (default: the run's, 8)")
+    ev.add_argument("--max-steps", type=int_range(1), help="cap each trial at this many control steps (default: the "
+                                                          "task's time limit)")
     _add_rerun_flags(ev)
     ana = sub.add_parser("analyze", help="representation probes: time to contact, retrieval, holdout")
     ana.add_argument("--encoders", required=True, help="a `workbench pretrain` run folder")

@@ -13,7 +13,6 @@ predicate and, for the report, the episode's contact onset from the tactile stre
 from __future__ import annotations
 
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,6 +25,7 @@ from .errors import WorkbenchError
 from .fsio import atomic_write_json
 from .phases import contact_onset, phase_labels
 from .tasks import load_task
+from .workers import worker_pool
 
 SUCCESS_HOLD_S = 1.0
 
@@ -169,6 +169,8 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
         raise WorkbenchError(f"--action-steps {cfg.action_steps} outside 1..{policy.config.horizon} (the horizon)")
     seeds = trial_seeds(cfg, policy.train_seeds)
     size = int(policy.meta["render"]["image_size"])
+    from .world import WorldConfig
+    limit = task.max_steps(WorldConfig().control_hz)
     writer = None
     if cfg.record is not None:
         writer = DatasetWriter(cfg.record, {"task": cfg.task, "seed": seeds[0], "image_size": size,
@@ -205,15 +207,14 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
                 world.close()
                 torch.set_num_threads(threads)
         else:
-            with ProcessPoolExecutor(min(cfg.workers, len(seeds)), initializer=_init_worker,
-                                     initargs=(str(cfg.policy), cfg.task, size)) as pool:
+            with worker_pool(min(cfg.workers, len(seeds)), _init_worker, (str(cfg.policy), cfg.task, size)) as pool:
                 jobs = [(s, cfg.action_steps, cfg.max_steps, str(paths[s]) if paths[s] else None) for s in seeds]
                 for s, (row, record_json) in zip(seeds, pool.map(_worker_trial, jobs)):
                     done(row, record_json, paths[s])
     finally:
         bar.close()
         if writer is not None:
-            writer.remove_temporaries()
+            writer.close()
         if logger is not None:
             logger.close()
     inference = [r["inference_ms_median"] for r in rows]
@@ -223,7 +224,7 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
         "success_rate": round(successes / len(rows), 4), "policy": str(Path(cfg.policy).resolve()),
         "policy_obs": policy.meta["obs"], "epochs": policy.meta["epochs_done"],
         "action_steps": cfg.action_steps or policy.config.action_steps, "horizon": policy.config.horizon,
-        "max_steps": cfg.max_steps or task.max_steps(30), "seeds": [seeds[0], seeds[-1]], "workers": cfg.workers, "wall_s": round(time.perf_counter() - start, 1),
+        "max_steps": min(cfg.max_steps or limit, limit), "seeds": [seeds[0], seeds[-1]], "workers": cfg.workers, "wall_s": round(time.perf_counter() - start, 1),
         "inference_ms_median": round(float(np.median(inference)), 2),
         "inference_ms_p95": round(float(np.percentile([r["inference_ms_p95"] for r in rows], 95)), 2),
         "recorded": str(cfg.record) if cfg.record else None,

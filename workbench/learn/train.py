@@ -26,21 +26,21 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import pickle
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
-from safetensors.torch import load_file
-
 from .. import __version__
 from ..data.dataset import Dataset, load_dataset
 from ..errors import WorkbenchError
-from ..fsio import atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json
+from ..fsio import atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, read_json, read_safetensors
+from ..runs import RunFolder, require_run
 from .encoders import SensorEncoderConfig
 from .policy import PRESETS, DiffusionPolicy, EMA, PolicyConfig, PolicyShapes, config_from_json, config_to_json, random_shift
-from .pretrain import CHANNELS, PRESETS as PRETRAIN_PRESETS, build_models, load_encoders
+from .pretrain import CHANNELS, PRESETS as PRETRAIN_PRESETS, build_models, dataset_task, load_encoders
 from .samples import MODALITIES, sensor_histories
 
 RAW, EMA_WEIGHTS, STATE, CONFIG = "policy.safetensors", "policy_ema.safetensors", "train_state.pt", "config.json"
@@ -190,7 +190,8 @@ def _epoch_streams(seed: int, epoch: int) -> tuple[np.random.Generator, torch.Ge
 # --- training ----------------------------------------------------------------------------------
 
 def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "vision+sensors", preset: str = "quick",
-          seed: int = 0, epochs: int | None = None, resume: bool = False, device: str | None = None,
+          seed: int = 0, epochs: int | None = None, resume: bool = False, overwrite: bool = False,
+          device: str | None = None,
           rerun: bool = False, rerun_save: Path | None = None, progress: bool = True, on_epoch_end=None,
           overrides: dict | None = None) -> dict:
     """Train (or, with `resume`, continue) a policy into `out`; returns a summary.
@@ -201,13 +202,14 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     if obs == "vision" and encoders is not None:
         raise WorkbenchError("--obs vision takes no --encoders: the vision-only policy has no fingertip tokens")
     out = Path(out)
+    run = RunFolder(out, "train", overwrite=overwrite, resume=resume)     # checks only; refuses another run
     try:
         changes = {**(overrides or {}), "obs": obs, **({"epochs": epochs} if epochs is not None else {})}
         cfg = dataclasses.replace(PRESETS[preset], **changes)
     except ValueError as e:
         raise WorkbenchError(f"policy config: {e}") from None
     dev = pick_device(device)
-    previous = _check_resume(out, resume, data, encoders, obs, preset, seed)
+    previous = _check_resume(run, data, encoders, obs, preset, seed) if resume else None
 
     sensors = sensor_input(encoders, cfg.sensor_preset, seed) if cfg.uses_sensors else None
     ds = load_dataset(data, images=True, image_size=cfg.image_size)
@@ -225,15 +227,13 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     if previous is not None:
         start_epoch, curve = _load_checkpoint(out, model, opt, sched, ema, previous, dev)
 
-    first = ds.episodes[0].record
     meta = {
         "kind": "workbench policy", "software": f"workbench {__version__}", "preset": preset, "seed": seed,
         "obs": obs, "policy": config_to_json(cfg), "shapes": shapes_to_json(model.shapes),
         "task": task, "data": str(Path(data).resolve()),
         "episodes": [{"name": ep.name, "seed": ep.record.get("seed"), "steps": ep.length} for ep in ds.episodes],
         "samples": len(pdata), "steps_per_epoch": steps_per_epoch,
-        "render": {"image_size": int(first.get("cameras", {}).get("hand", {}).get("width", cfg.image_size)),
-                   "image_format": _image_format(ds)},
+        "render": {"image_size": int(ds.episodes[0].image_sizes[cfg.cameras[0]][1]), "image_format": _image_format(ds)},
         "sensors": None if sensors is None else {"history": sensors.history, "relative": sensors.relative,
                                                  "channels": {m: CHANNELS[m] for m in MODALITIES},
                                                  "encoders": sensors.source},
@@ -241,50 +241,39 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
                         if k.endswith(("_mean", "_std", "_low", "_high")) and "." not in k},
         "device": str(dev), "parameters": sum(p.numel() for p in model.parameters()),
     }
-    out.mkdir(parents=True, exist_ok=True)
     autocast = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
     logger = _rerun(rerun, rerun_save)
     from tqdm import tqdm
     bar = tqdm(total=total_steps, initial=start_epoch * steps_per_epoch, desc=f"train {obs}", unit="step",
                disable=not progress, dynamic_ncols=True)
-    epoch, t_start, interrupted = start_epoch, time.perf_counter(), False
-    model.train()
-    try:
-        for epoch in range(start_epoch, cfg.epochs):
-            rng, gen = _epoch_streams(seed, epoch)
-            order = rng.permutation(len(pdata))
-            losses, window = [], []
-            for k in range(0, len(order), cfg.batch):
-                obs_b, act_b = pdata.batch(order[k:k + cfg.batch], dev, cfg.random_shift, gen)
-                with autocast:
-                    loss = model.loss(obs_b, act_b, gen)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                sched.step()
-                ema.update(model)
-                losses.append(float(loss.detach()))
-                window.append(losses[-1])
-                step = epoch * steps_per_epoch + k // cfg.batch + 1
-                if len(window) == 25 or k + cfg.batch >= len(order):
-                    curve["steps"].append({"step": step, "loss": float(np.mean(window))})
-                    if logger is not None:
-                        logger.set_time("train_step", sequence=step)
-                        logger.log("train/loss", _rr().Scalars(curve["steps"][-1]["loss"]))
-                    window = []
-                bar.update(1)
-                bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses[-25:]):.4f}")
-            curve["epochs"].append({"epoch": epoch + 1, "loss": float(np.mean(losses)), "lr": sched.get_last_lr()[0]})
-            _save_checkpoint(out, model, opt, sched, ema, {**meta, "epochs_done": epoch + 1,
-                                                           "complete": epoch + 1 == cfg.epochs}, curve)
-            if on_epoch_end is not None:
-                on_epoch_end(epoch + 1)
-    except KeyboardInterrupt:
-        interrupted = True
-    finally:
-        bar.close()
+    t_start, interrupted = time.perf_counter(), False
+
+    def log_steps(step: int, loss: float) -> None:
+        curve["steps"].append({"step": step, "loss": loss})
         if logger is not None:
-            logger.flush()
+            logger.set_time("train_step", sequence=step)
+            logger.log("train/loss", _rr().Scalars(loss))
+
+    model.train()
+    with run:
+        try:
+            for epoch in range(start_epoch, cfg.epochs):
+                rng, gen = _epoch_streams(seed, epoch)
+                losses = _train_epoch(model, opt, sched, ema, pdata, rng.permutation(len(pdata)), gen, dev,
+                                      autocast, epoch * steps_per_epoch, log_steps, bar)
+                curve["epochs"].append({"epoch": epoch + 1, "loss": float(np.mean(losses)),
+                                        "lr": sched.get_last_lr()[0]})
+                _save_checkpoint(out, model, opt, sched, ema, {**meta, "epochs_done": epoch + 1,
+                                                               "complete": epoch + 1 == cfg.epochs}, curve)
+                if on_epoch_end is not None:
+                    on_epoch_end(epoch + 1)
+        except KeyboardInterrupt:
+            interrupted = True            # the last epoch's checkpoint is on disk
+        finally:
+            bar.close()
+            if logger is not None:
+                logger.flush()
+        run.finish("interrupted" if interrupted else "complete")
     epochs_done = curve["epochs"][-1]["epoch"] if curve["epochs"] else 0
     summary = {"out": str(out), "obs": obs, "task": task, "epochs": epochs_done, "of": cfg.epochs,
                "samples": len(pdata), "loss": curve["epochs"][-1]["loss"] if curve["epochs"] else None,
@@ -293,6 +282,29 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     if interrupted:
         raise TrainingInterrupted(summary)
     return summary
+
+
+def _train_epoch(model, opt, sched, ema: EMA, pdata: PolicyData, order: np.ndarray, gen: torch.Generator, dev,
+                 autocast, step0: int, log_steps, bar, window: int = 25) -> list[float]:
+    """One pass over `order` in batches; every `window` steps the mean loss goes to `log_steps`."""
+    cfg = model.cfg
+    losses = []
+    for k in range(0, len(order), cfg.batch):
+        obs, actions = pdata.batch(order[k:k + cfg.batch], dev, cfg.random_shift, gen)
+        with autocast:
+            loss = model.loss(obs, actions, gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+        sched.step()
+        ema.update(model)
+        losses.append(float(loss.detach()))
+        if len(losses) % window == 0 or k + cfg.batch >= len(order):
+            log_steps(step0 + len(losses), float(np.mean(losses[-window:])))
+        bar.update(1)
+        bar.set_postfix(epoch=step0 // max(1, math.ceil(len(order) / cfg.batch)) + 1,
+                        loss=f"{np.mean(losses[-window:]):.4f}")
+    return losses
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -313,10 +325,11 @@ def _check_channels(ds: Dataset, sensors: SensorInput, encoders: Path | None) ->
 
 
 def _dataset_task(ds: Dataset) -> str:
-    tasks = sorted({str(ep.record.get("task")) for ep in ds.episodes})
-    if len(tasks) != 1:
-        raise WorkbenchError(f"dataset {ds.root} mixes tasks {', '.join(tasks)}; a policy is trained on one task")
-    return tasks[0]
+    task = dataset_task(ds)
+    if not isinstance(task, str) or task == "None":
+        raise WorkbenchError(f"dataset {ds.root}: its episodes' task is {task}; a policy is trained on the episodes "
+                             "of one task (recorded in each bag's /episode)")
+    return task
 
 
 def _image_format(ds: Dataset) -> str:
@@ -327,26 +340,18 @@ def _image_format(ds: Dataset) -> str:
         return "jpeg"
 
 
-def _check_resume(out: Path, resume: bool, data: Path, encoders: Path | None, obs: str, preset: str,
-                  seed: int) -> dict | None:
-    """With --resume, the run's config (it must be the same run); without, refuse a folder that
-    already holds a policy run."""
-    cfg_path = out / CONFIG
-    if not resume:
-        if cfg_path.exists():
-            raise WorkbenchError(f"--out {out} already holds a policy run; use --resume to continue it or "
-                                 "another folder")
-        return None
-    if not cfg_path.is_file():
-        raise WorkbenchError(f"--resume: {out} holds no {CONFIG} (no checkpoint to continue from)")
-    meta = read_policy_config(out)
+def _check_resume(run: RunFolder, data: Path, encoders: Path | None, obs: str, preset: str, seed: int) -> dict:
+    """The config of the run --resume continues; it must be the same run (data, condition, seed)."""
+    if run.previous is None:
+        raise WorkbenchError(f"--resume: {run.path} holds no train run to continue")
+    meta = read_policy_config(run.path, flag="--resume")
     asked = {"data": str(Path(data).resolve()), "obs": obs, "preset": preset, "seed": seed,
              "encoders": str(Path(encoders).resolve()) if encoders else None}
     had = {"data": meta["data"], "obs": meta["obs"], "preset": meta["preset"], "seed": meta["seed"],
            "encoders": (meta.get("sensors") or {}).get("encoders", {}).get("run")}
     for key in asked:
         if asked[key] != had[key]:
-            raise WorkbenchError(f"--resume: {out} was trained with {key} {had[key]!r}, asked for {asked[key]!r}")
+            raise WorkbenchError(f"--resume: {run.path} was trained with {key} {had[key]!r}, asked for {asked[key]!r}")
     return meta
 
 
@@ -365,14 +370,14 @@ def _save_checkpoint(out: Path, model, opt, sched, ema: EMA, meta: dict, curve: 
 
 def _load_checkpoint(out: Path, model, opt, sched, ema: EMA, meta: dict, dev) -> tuple[int, dict]:
     try:
-        model.load_state_dict(load_file(str(out / RAW), device=str(dev)))
-        ema.shadow = {k: v.float() for k, v in load_file(str(out / EMA_WEIGHTS)).items()}
+        model.load_state_dict({k: v.to(dev) for k, v in read_safetensors(out / RAW).items()})
+        ema.shadow = {k: v.float() for k, v in read_safetensors(out / EMA_WEIGHTS).items()}
         state = torch.load(out / STATE, map_location=dev, weights_only=True)
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["lr_schedule"])
         ema.step = int(state["ema_step"])
-        curve = json.loads((out / "curve.json").read_text())
-    except (OSError, RuntimeError, KeyError, ValueError) as e:
+        curve = read_json(out / "curve.json", ("epochs", "steps"))
+    except (OSError, RuntimeError, KeyError, ValueError, pickle.UnpicklingError) as e:
         raise WorkbenchError(f"--resume: the checkpoint in {out} cannot be loaded ({type(e).__name__}: {e})") from None
     if state["epochs_done"] != meta["epochs_done"]:
         raise WorkbenchError(f"--resume: {out}/{STATE} is of epoch {state['epochs_done']}, {CONFIG} of epoch "
@@ -415,20 +420,14 @@ def _rerun(spawn: bool, save: Path | None):
 
 # --- loading -----------------------------------------------------------------------------------
 
-def read_policy_config(run: Path) -> dict:
-    path = Path(run) / CONFIG
-    if not path.is_file():
-        raise WorkbenchError(f"--policy {run}: no {CONFIG} (expected the folder of a `workbench train` run)")
-    try:
-        meta = json.loads(path.read_text())
-    except (ValueError, UnicodeDecodeError) as e:
-        raise WorkbenchError(f"{path}: not valid JSON ({e})") from None
-    if not isinstance(meta, dict) or meta.get("kind") != "workbench policy":
-        raise WorkbenchError(f"--policy {run}: {CONFIG} is not a policy run's (a `workbench pretrain` run? "
-                             "expected the folder of a `workbench train` run)")
-    missing = [k for k in ("policy", "shapes", "task", "episodes", "render", "epochs_done", "obs") if k not in meta]
-    if missing:
-        raise WorkbenchError(f"{path}: lacks {', '.join(missing)}")
+def read_policy_config(run: Path, flag: str = "--policy") -> dict:
+    """A train run's config.json, checked: the run is a finished or interrupted `train` run."""
+    require_run(run, "train", needs=(CONFIG,), flag=flag)
+    meta = read_json(Path(run) / CONFIG, ("kind", "policy", "shapes", "task", "episodes", "render", "epochs_done",
+                                          "obs", "data", "preset", "seed"))
+    if meta["kind"] != "workbench policy":
+        raise WorkbenchError(f"{flag} {run}: {CONFIG} is not a policy run's (expected the folder of a "
+                             "`workbench train` run)")
     return meta
 
 
@@ -450,13 +449,13 @@ class TrainedPolicy:
 def load_policy(run: Path, weights: str = EMA_WEIGHTS, device: str = "cpu") -> TrainedPolicy:
     """A trained policy with its EMA weights (by default), in eval mode."""
     run = Path(run)
+    require_run(run, "train", needs=(CONFIG, weights), flag="--policy")
     meta = read_policy_config(run)
-    if not (run / weights).is_file():
-        raise WorkbenchError(f"--policy {run}: no {weights} (the run has no checkpoint yet)")
+    state = read_safetensors(run / weights)
     try:
         model = DiffusionPolicy(config_from_json(meta["policy"]), shapes_from_json(meta["shapes"]))
-        model.load_state_dict(load_file(str(run / weights)))
-    except (TypeError, ValueError, KeyError, RuntimeError, OSError) as e:
+        model.load_state_dict(state)
+    except (TypeError, ValueError, KeyError, RuntimeError) as e:
         raise WorkbenchError(f"--policy {run}: {weights} does not fit {CONFIG} ({type(e).__name__}: "
                              f"{str(e).splitlines()[0]})") from None
     return TrainedPolicy(run, meta, model.to(device).eval())
