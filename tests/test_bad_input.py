@@ -582,5 +582,5 @@ def test_data_naming_a_file_or_a_folder_without_bags(tmp_path, tiny_dataset, cap
     rc, err = in_process(capsys, "pretrain", "--data", tmp_path / "f.json", "--method", "none", "--out", tmp_path / "r")
     assert_one_error(rc, err, "pretrain", f"{tmp_path / 'f.json'} is a file, not a dataset folder")
     proc = workbench("replay", tmp_path / "empty", "--episode", "0", "--rerun-save", tmp_path / "x.rrd")
-    assert_one_error(proc, None, "replay", f"dataset folder {tmp_path / 'empty'} is no rosbag2 bag and holds none")
+    assert_one_error(proc, None, "replay", f"{tmp_path / 'empty'} is no rosbag2 bag and holds none")
     assert not (tmp_path / "r").exists()

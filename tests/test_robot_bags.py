@@ -93,7 +93,7 @@ def robot_folder(tmp_path):
 def test_a_folder_of_robot_bags_reads_in_name_order_from_the_episode_start(robot_folder, capsys):
     ds = load_dataset(robot_folder)
     assert [ep.name for ep in ds.episodes] == ["rosbag2_2026_12_14-16_12_00", "rosbag2_2026_12_14-16_20_00"]
-    assert capsys.readouterr().err.strip() == (f"{robot_folder}: 2 bags (mcap, sqlite3): "
+    assert capsys.readouterr().out.strip() == (f"{robot_folder}: 2 bags (mcap, sqlite3): "
                                                "rosbag2_2026_12_14-16_12_00, rosbag2_2026_12_14-16_20_00")
     for ep in ds.episodes:
         assert ep.length == 6 and ep.step_ns[0] == 0
@@ -118,7 +118,7 @@ def test_one_bag_folder_is_a_dataset_wherever_one_is_accepted(robot_folder, tmp_
     rrd = tmp_path / "one.rrd"
     assert main(["replay", str(bag), "--rerun-save", str(rrd)]) == 0 and rrd.stat().st_size > 1000
     assert main(["replay", str(robot_folder), "--episode", "1", "--rerun-save", str(rrd)]) == 0
-    assert "1 bag (mcap): rosbag2_2026_12_14-16_20_00" in capsys.readouterr().err
+    assert "1 bag (mcap): rosbag2_2026_12_14-16_20_00" in capsys.readouterr().out
     assert main(["replay", str(robot_folder / "notes"), "--rerun-save", str(rrd)]) == 2
     assert "notes is no rosbag2 bag and holds none" in capsys.readouterr().err
     assert main(["info", str(bag)]) == 0
@@ -156,7 +156,7 @@ def test_episodes_that_differ_from_the_others_are_named(tmp_path, capsys):
     ds = load_dataset(tmp_path, images=False, skip_bad=True)
     assert [ep.name for ep in ds.episodes] == ["rosbag2_2026_12_14-17_10_00", "rosbag2_2026_12_14-17_12_00"]
     assert ds.skipped[0][0] == "rosbag2_2026_12_14-17_11_00" and "differs from the other episodes" in ds.skipped[0][1]
-    assert "left out 1: rosbag2_2026_12_14-17_11_00" in capsys.readouterr().err
+    assert "left out 1: rosbag2_2026_12_14-17_11_00" in capsys.readouterr().out
 
 
 def test_info_summarises_robot_bags(robot_folder, capsys):

@@ -109,6 +109,7 @@ def test_spacemouse_missing_is_refused_before_the_window_opens(tmp_path, monkeyp
         raise AssertionError("opened before the device was checked")
 
     monkeypatch.setattr(spacemouse, "find_hidraw", lambda: None)
+    monkeypatch.setattr("workbench.display.missing_display", lambda sdl=True: None)   # as if a display were there
     monkeypatch.setattr(teleop, "TeleopWindow", must_not_run)
     monkeypatch.setattr(teleop, "make_world", must_not_run)
     assert main(["collect", "--task", "pick_cup", "--device", "spacemouse", "--episodes", "1",

@@ -342,8 +342,8 @@ def load_dataset(root: Path, images: bool = True, image_size: int | None = None,
     cache, and check that the episodes agree with each other (`episode_layout`).
 
     With `skip_bad`, bags that fail to load or differ from most others are left out and listed in
-    `skipped`; otherwise the first problem is an error. `announce` prints one line on stderr
-    saying which bags were used."""
+    `skipped`; otherwise the first problem is an error. `announce` prints one line
+    on stdout saying which bags were used (information, not an error: stderr is for errors)."""
     root = Path(root)
     bags = find_bags(root)
     cache = (root.parent if bags == [root] else root) / ".cache"     # never inside a bag folder
@@ -370,5 +370,5 @@ def load_dataset(root: Path, images: bool = True, image_size: int | None = None,
     skipped += [(name, f"differs from the other episodes: {reason}") for name, reason in odd.items()]
     ds = Dataset(root, [ep for ep in episodes if ep.name not in odd], skipped)
     if announce:
-        print(ds.describe(), file=sys.stderr)
+        print(ds.describe())
     return ds
