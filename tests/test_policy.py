@@ -100,8 +100,8 @@ def test_a_resumed_run_ends_where_an_uninterrupted_one_does(tiny_dataset, tmp_pa
 
 
 def test_policy_device_input_matches_training_input(tiny_policy, tiny_dataset):
-    """Replaying a recorded episode's observations, the device builds the sensor histories and
-    images that training built for the same steps (zero point, codec and resize included)."""
+    """Replaying a recorded episode's observations, the device builds the state input, sensor
+    histories and images that training built for the same steps (zero point, codec, resize)."""
     from workbench.collect import make_world
     from workbench.data.dataset import load_dataset
     from workbench.devices.policy import PolicyDevice
@@ -120,8 +120,9 @@ def test_policy_device_input_matches_training_input(tiny_policy, tiny_dataset):
         device = PolicyDevice(policy, seed=0)
         for t in range(40):
             obs, _ = loop.step()
-            device._push_samples(obs)
+            device._remember(obs)
             x = device._model_input(obs)
+            assert np.allclose(x["state"][0].numpy(), data.state[t], atol=1e-6)
             if t >= 3:                   # from the 10th sample on, the zero point is the dataset's
                 for m in ("tactile", "proximity"):
                     assert np.allclose(x[m][0].numpy(), data.sensors[m][t], atol=1e-4), (m, t)

@@ -144,8 +144,9 @@ def _cmd_train(args) -> int:
                   overwrite=args.overwrite, device=args.device, rerun=args.rerun, rerun_save=args.rerun_save)
     except TrainingInterrupted as e:
         s = e.summary
-        print(f"workbench train: interrupted; {s['out']} keeps the checkpoint of epoch {s['epochs']} of {s['of']} "
-              "(--resume continues it)", file=sys.stderr)
+        kept = (f"keeps the checkpoint of epoch {s['epochs']} of {s['of']} (--resume continues it)" if s["epochs"]
+                else "has no checkpoint yet (interrupted in the first epoch)")
+        print(f"workbench train: interrupted; {s['out']} {kept}", file=sys.stderr)
         return 130
     print(f"{s['out']}: {s['obs']} policy for {s['task']}, {s['epochs']} epochs on {s['samples']} samples "
           f"({s['parameters'] / 1e6:.2f} M parameters, {s['device']}) in {s['seconds']:.0f} s; final loss {s['loss']:.4f}")

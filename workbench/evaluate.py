@@ -69,9 +69,9 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
     """One rollout; returns its report row and, when recorded, the bag's /episode record."""
     from .devices.policy import PolicyDevice
 
-    on_chunk = None
-    if logger is not None:
-        on_chunk = _chunk_logger(logger, index, world)
+    from .rerun_log import log_live_step
+
+    on_chunk = _chunk_logger(logger, index, world) if logger is not None else None
     device = PolicyDevice(policy, seed, action_steps, on_chunk)
     loop = EpisodeLoop(world, task, seed, device, stop_after_success_s=SUCCESS_HOLD_S)
     if max_steps is not None:
@@ -86,7 +86,6 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
             if recorder is not None:
                 recorder(obs, action)
             if logger is not None:
-                from .rerun_log import log_live_step
                 log_live_step(logger, index, obs, action, resting)
     except BaseException:
         if recorder is not None:
@@ -104,13 +103,14 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
     hz = world.config.control_hz
     row = {"seed": seed, "success": bool(result.success), "steps": result.steps, "timed_out": result.timed_out,
            "success_step": result.success_step,
-           "time_to_success_s": None if result.success_step is None else round(result.success_step / hz, 3),
+           "time_to_success_s": round(result.success_step / hz, 3) if result.success else None,
            "contact_onset": onset, "predictions": len(inference_ms),
            "inference_ms_median": round(float(np.median(inference_ms)), 2),
            "inference_ms_p95": round(float(np.percentile(inference_ms, 95)), 2)}
     if not result.success:
-        row["failure"] = ("time limit reached" if result.timed_out else "success did not hold") + \
-                         (", no contact" if onset is None else f", contact at step {onset}")
+        lost = "" if result.success_step is None else f", success at step {result.success_step} not held"
+        row["failure"] = f"step limit {result.steps} reached{lost}, " + \
+                         ("no contact" if onset is None else f"contact at step {onset}")
     record_json = recorder.finish(task, result, "policy") if recorder is not None else None
     return row, record_json
 

@@ -10,9 +10,11 @@ config -> image encoders -> observation tokenizer -> observation encoder -> nois
                                                      ─► predicted noise ε [16, A]
 
 The encoder runs once per prediction; only the decoder runs at each of the 8 DDIM steps.
-Observation steps: one. The policy sees the cameras and q_t of the current step only; the
-fingertip tokens carry their own 0.5 s of 100 Hz history, which is where the fast dynamics live
-(contact transients), so a second camera frame would double the image cost for little.
+Observation steps: one camera frame, and q_t with its change since the previous control step
+(`state_input`): with q_t alone a still arm and a moving one look the same, and consecutive
+chunks disagree about whether to move. The fingertip tokens carry their own 0.5 s of 100 Hz
+history, where the fast dynamics live (contact transients); a second camera frame would double
+the image cost for little.
 
 All normalisers are buffers of the module, so the weights file alone rebuilds a usable policy:
 images uint8 -> ImageNet normalisation, q_t -> mean/std, sensor counts (relative to the
@@ -24,6 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -80,9 +83,14 @@ PRESETS = {
     "paper": PolicyConfig(),
     # Sized for a 2-core CPU (README lists every deviation).
     "quick": PolicyConfig(image_size=64, image_encoder="cnn", image_pool="keypoints", random_shift=4, hidden=128,
-                          heads=4, ff=512, layers=3, epochs=12, lr=1e-3, betas=(0.9, 0.999), warmup_steps=200,
-                          noise_per_obs=4, sensor_preset="quick"),
+                          heads=4, ff=256, layers=3, epochs=10, batch=64, lr=1e-3, betas=(0.9, 0.999),
+                          warmup_steps=200, noise_per_obs=2, sensor_preset="quick"),
 }
+
+
+def state_input(state: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """The q_t token's input [..., 2P]: q_t and q_t - q_{t-1} (zero at an episode's first step)."""
+    return np.concatenate([state, state - previous], axis=-1).astype(np.float32)
 
 
 def config_to_json(cfg: PolicyConfig) -> dict:
@@ -115,7 +123,7 @@ class SpatialKeypoints(nn.Module):
 class SmallCNN(nn.Module):
     """Four 3x3 convolutions with GroupNorm: [B, 3, S, S] -> [B, 128, S/8, S/8]."""
 
-    def __init__(self, widths=(32, 64, 128, 128)):
+    def __init__(self, widths=(16, 32, 64, 64)):
         super().__init__()
         layers, cin = [], 3
         for k, w in enumerate(widths):
@@ -320,12 +328,15 @@ class DiffusionPolicy(nn.Module):
 
     # inference
     @torch.no_grad()
-    def predict_chunk(self, obs: dict, generator: torch.Generator | None = None) -> torch.Tensor:
-        """[B, horizon, A] actions in raw units, by `inference_steps` DDIM steps from noise."""
+    def predict_chunk(self, obs: dict, generator: torch.Generator | None = None,
+                      noise: torch.Tensor | None = None) -> torch.Tensor:
+        """[B, horizon, A] actions in raw units, by `inference_steps` DDIM steps from `noise` (drawn
+        from `generator` if not given)."""
         conds = self.encoder(self.normalize_obs(obs))
         b = conds[0].shape[0]
-        x = torch.randn((b, self.cfg.horizon, self.shapes.action_dim), generator=generator, device="cpu")
-        x = x.to(conds[0].device)
+        if noise is None:
+            noise = torch.randn((b, self.cfg.horizon, self.shapes.action_dim), generator=generator, device="cpu")
+        x = noise.to(conds[0].device)
         sched = self.sample_scheduler
         for t in sched.timesteps:
             eps = self.noise_net(x, t.expand(b).to(x.device), conds)

@@ -39,7 +39,8 @@ from ..errors import WorkbenchError
 from ..fsio import atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, read_json, read_safetensors
 from ..runs import RunFolder, require_run
 from .encoders import SensorEncoderConfig
-from .policy import PRESETS, DiffusionPolicy, EMA, PolicyConfig, PolicyShapes, config_from_json, config_to_json, random_shift
+from .policy import (PRESETS, EMA, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,
+                     random_shift, state_input)
 from .pretrain import CHANNELS, PRESETS as PRETRAIN_PRESETS, build_models, dataset_task, load_encoders
 from .samples import MODALITIES, sensor_histories
 
@@ -82,7 +83,7 @@ def sensor_input(encoders: Path | None, preset: str, seed: int) -> SensorInput:
 class PolicyData:
     """Every control step of every episode, flattened; `chunks[i]` indexes a_t..a_{t+H-1}."""
     images: dict[str, np.ndarray]         # camera -> [N, S, S, 3] uint8
-    state: np.ndarray                     # [N, P]
+    state: np.ndarray                     # [N, 2P] q_t and its change (policy.state_input)
     sensors: dict[str, np.ndarray]        # modality -> [N, L, C] float32 (zero-point relative counts)
     action: np.ndarray                    # [N, A]
     chunks: np.ndarray                    # [N, H] int
@@ -103,7 +104,7 @@ class PolicyData:
                     raise WorkbenchError(f"{ds.root}/{ep.name}: no {c} camera images; the policy needs "
                                          f"{', '.join(cfg.cameras)}")
                 images[c].append(ep.images[c])
-            state.append(ep.state)
+            state.append(state_input(ep.state, np.concatenate([ep.state[:1], ep.state[:-1]])))
             action.append(ep.action)
             t = np.arange(ep.length)
             chunks.append(offset + np.minimum(t[:, None] + np.arange(cfg.horizon)[None], ep.length - 1))
@@ -203,13 +204,14 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
         raise WorkbenchError("--obs vision takes no --encoders: the vision-only policy has no fingertip tokens")
     out = Path(out)
     run = RunFolder(out, "train", overwrite=overwrite, resume=resume)     # checks only; refuses another run
-    try:
-        changes = {**(overrides or {}), "obs": obs, **({"epochs": epochs} if epochs is not None else {})}
-        cfg = dataclasses.replace(PRESETS[preset], **changes)
-    except ValueError as e:
+    previous = _check_resume(run, data, encoders, obs, preset, seed) if resume else None
+    try:   # a resumed run keeps its own config (only --epochs may extend it)
+        base = config_from_json(previous["policy"]) if previous else dataclasses.replace(PRESETS[preset], obs=obs)
+        changes = {**({} if previous else overrides or {}), **({"epochs": epochs} if epochs is not None else {})}
+        cfg = dataclasses.replace(base, **changes)
+    except (ValueError, TypeError) as e:
         raise WorkbenchError(f"policy config: {e}") from None
     dev = pick_device(device)
-    previous = _check_resume(run, data, encoders, obs, preset, seed) if resume else None
 
     sensors = sensor_input(encoders, cfg.sensor_preset, seed) if cfg.uses_sensors else None
     ds = load_dataset(data, images=True, image_size=cfg.image_size)
@@ -235,7 +237,7 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
         "samples": len(pdata), "steps_per_epoch": steps_per_epoch,
         "render": {"image_size": int(ds.episodes[0].image_sizes[cfg.cameras[0]][1]), "image_format": _image_format(ds)},
         "sensors": None if sensors is None else {"history": sensors.history, "relative": sensors.relative,
-                                                 "channels": {m: CHANNELS[m] for m in MODALITIES},
+                                                 "channels": sensors.channels,
                                                  "encoders": sensors.source},
         "normalizers": {k: v.tolist() for k, v in model.state_dict().items()
                         if k.endswith(("_mean", "_std", "_low", "_high")) and "." not in k},
@@ -260,7 +262,7 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
             for epoch in range(start_epoch, cfg.epochs):
                 rng, gen = _epoch_streams(seed, epoch)
                 losses = _train_epoch(model, opt, sched, ema, pdata, rng.permutation(len(pdata)), gen, dev,
-                                      autocast, epoch * steps_per_epoch, log_steps, bar)
+                                      autocast, epoch, log_steps, bar)
                 curve["epochs"].append({"epoch": epoch + 1, "loss": float(np.mean(losses)),
                                         "lr": sched.get_last_lr()[0]})
                 _save_checkpoint(out, model, opt, sched, ema, {**meta, "epochs_done": epoch + 1,
@@ -285,9 +287,10 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
 
 
 def _train_epoch(model, opt, sched, ema: EMA, pdata: PolicyData, order: np.ndarray, gen: torch.Generator, dev,
-                 autocast, step0: int, log_steps, bar, window: int = 25) -> list[float]:
+                 autocast, epoch: int, log_steps, bar, window: int = 25) -> list[float]:
     """One pass over `order` in batches; every `window` steps the mean loss goes to `log_steps`."""
     cfg = model.cfg
+    step0 = epoch * math.ceil(len(order) / cfg.batch)
     losses = []
     for k in range(0, len(order), cfg.batch):
         obs, actions = pdata.batch(order[k:k + cfg.batch], dev, cfg.random_shift, gen)
@@ -302,8 +305,7 @@ def _train_epoch(model, opt, sched, ema: EMA, pdata: PolicyData, order: np.ndarr
         if len(losses) % window == 0 or k + cfg.batch >= len(order):
             log_steps(step0 + len(losses), float(np.mean(losses[-window:])))
         bar.update(1)
-        bar.set_postfix(epoch=step0 // max(1, math.ceil(len(order) / cfg.batch)) + 1,
-                        loss=f"{np.mean(losses[-window:]):.4f}")
+        bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses[-window:]):.4f}")
     return losses
 
 
