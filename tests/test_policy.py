@@ -100,8 +100,8 @@ def test_a_resumed_run_ends_where_an_uninterrupted_one_does(tiny_dataset, tmp_pa
 
 
 def test_policy_device_input_matches_training_input(tiny_policy, tiny_dataset):
-    """Replaying a recorded episode's observations, the device builds the state input, sensor
-    histories and images that training built for the same steps (zero point, codec, resize)."""
+    """Replaying a recorded episode's observations, the device builds the q_t, sensor histories
+    and images that training built for the same steps (zero point, codec and resize included)."""
     from workbench.collect import make_world
     from workbench.data.dataset import load_dataset
     from workbench.devices.policy import PolicyDevice

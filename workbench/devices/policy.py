@@ -9,8 +9,8 @@ Receding horizon, with the quick and paper presets' action_steps = 8 (of horizon
     step      t    t+1  ...  t+7 | t+8  ...  t+15
     chunk k   run  run  ...  run | dropped: chunk k+1 is predicted at t+8 from a fresh observation
 
-The device sees only what the real robot has: the camera images, q_t (and its change since the
-previous step, which it remembers) and the fingertip samples of the observation. Camera frames go through the dataset's own image codec (JPEG or PNG) and
+The device sees only what the real robot has: the camera images, q_t and the fingertip samples
+of the observation. Camera frames go through the dataset's own image codec (JPEG or PNG) and
 resize, so the policy sees the pixels training saw; sensor counts are taken relative to the
 episode's zero point (the mean of its first 10 samples, as `samples.zero_point` computes it).
 """
@@ -25,7 +25,6 @@ import torch
 
 from ..data.bag import decode_image, encode_image
 from ..data.dataset import resize_images
-from ..learn.policy import state_input
 from ..learn.samples import ZERO_POINT_SAMPLES
 from ..sensors import SampleBuffer
 from ..world import GRIPPER_MAX, JointCommand, Observation
@@ -57,14 +56,9 @@ class PolicyDevice(Device):
         self.first = {m: [] for m in self.channels}          # the episode's first samples (zero point)
         self.queue: deque = deque()
         self.inference_s = []
-        self.previous_state: np.ndarray | None = None
 
     def _remember(self, obs: Observation) -> None:
-        """Every step, predicting or not: the buffers must hold every 100 Hz sample, and the state
-        input needs the previous step's q_t."""
-        state = np.asarray(obs.state, np.float32)
-        self.state = state_input(state, state if self.previous_state is None else self.previous_state)
-        self.previous_state = state
+        """Every step, predicting or not: the buffers must hold every 100 Hz sample."""
         for m in self.channels:
             times, counts = obs.samples[m]
             for t, v in zip(times, counts):
@@ -78,7 +72,7 @@ class PolicyDevice(Device):
         for cam in self.cfg.cameras:
             rgb = decode_image(encode_image(obs.images[cam], self.image_format))
             images[cam] = torch.from_numpy(resize_images(rgb[None], self.cfg.image_size).copy())
-        out = {"images": images, "state": torch.from_numpy(self.state)[None]}
+        out = {"images": images, "state": torch.from_numpy(np.asarray(obs.state, np.float32))[None]}
         for m in self.channels:
             h = self.buffers[m].history(self.history).astype(np.float32)
             if self.relative:

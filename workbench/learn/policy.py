@@ -10,11 +10,12 @@ config -> image encoders -> observation tokenizer -> observation encoder -> nois
                                                      ─► predicted noise ε [16, A]
 
 The encoder runs once per prediction; only the decoder runs at each of the 8 DDIM steps.
-Observation steps: one camera frame, and q_t with its change since the previous control step
-(`state_input`): with q_t alone a still arm and a moving one look the same, and consecutive
-chunks disagree about whether to move. The fingertip tokens carry their own 0.5 s of 100 Hz
-history, where the fast dynamics live (contact transients); a second camera frame would double
-the image cost for little.
+Observation steps: one. The policy sees the cameras and q_t of the current step only; the
+fingertip tokens carry their own 0.5 s of 100 Hz history, which is where the fast dynamics live
+(contact transients). A second camera frame would double the image cost, and adding q_t's change
+since the previous step (velocity) was measured to hurt: PickCup fell from 10/20 to 4/20
+successes, the policy leaning on "still stays still" (the copycat effect of proprioceptive
+history).
 
 All normalisers are buffers of the module, so the weights file alone rebuilds a usable policy:
 images uint8 -> ImageNet normalisation, q_t -> mean/std, sensor counts (relative to the
@@ -26,7 +27,6 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -86,11 +86,6 @@ PRESETS = {
                           heads=4, ff=256, layers=3, epochs=10, batch=64, lr=1e-3, betas=(0.9, 0.999),
                           warmup_steps=200, noise_per_obs=2, sensor_preset="quick"),
 }
-
-
-def state_input(state: np.ndarray, previous: np.ndarray) -> np.ndarray:
-    """The q_t token's input [..., 2P]: q_t and q_t - q_{t-1} (zero at an episode's first step)."""
-    return np.concatenate([state, state - previous], axis=-1).astype(np.float32)
 
 
 def config_to_json(cfg: PolicyConfig) -> dict:

@@ -40,7 +40,7 @@ from ..fsio import atomic_save_safetensors, atomic_savefig, atomic_write, atomic
 from ..runs import RunFolder, require_run
 from .encoders import SensorEncoderConfig
 from .policy import (PRESETS, EMA, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,
-                     random_shift, state_input)
+                     random_shift)
 from .pretrain import CHANNELS, PRESETS as PRETRAIN_PRESETS, build_models, dataset_task, load_encoders
 from .samples import MODALITIES, sensor_histories
 
@@ -83,7 +83,7 @@ def sensor_input(encoders: Path | None, preset: str, seed: int) -> SensorInput:
 class PolicyData:
     """Every control step of every episode, flattened; `chunks[i]` indexes a_t..a_{t+H-1}."""
     images: dict[str, np.ndarray]         # camera -> [N, S, S, 3] uint8
-    state: np.ndarray                     # [N, 2P] q_t and its change (policy.state_input)
+    state: np.ndarray                     # [N, P] q_t
     sensors: dict[str, np.ndarray]        # modality -> [N, L, C] float32 (zero-point relative counts)
     action: np.ndarray                    # [N, A]
     chunks: np.ndarray                    # [N, H] int
@@ -104,7 +104,7 @@ class PolicyData:
                     raise WorkbenchError(f"{ds.root}/{ep.name}: no {c} camera images; the policy needs "
                                          f"{', '.join(cfg.cameras)}")
                 images[c].append(ep.images[c])
-            state.append(state_input(ep.state, np.concatenate([ep.state[:1], ep.state[:-1]])))
+            state.append(ep.state)
             action.append(ep.action)
             t = np.arange(ep.length)
             chunks.append(offset + np.minimum(t[:, None] + np.arange(cfg.horizon)[None], ep.length - 1))
