@@ -24,3 +24,15 @@ def tiny_dataset(tmp_path_factory):
     out = tmp_path_factory.mktemp("tiny") / "pick_cup"
     collect_scripted(CollectConfig(task="pick_cup", out=out, episodes=3, image_size=16))
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_policy(tiny_dataset, tmp_path_factory):
+    """A tiny vision+sensors policy trained 2 epochs on the tiny dataset (sizes: test_policy.TINY)."""
+    from test_policy import TINY
+    from workbench.learn.train import train
+
+    out = tmp_path_factory.mktemp("policy") / "run"
+    train(tiny_dataset, out, None, obs="vision+sensors", preset="quick", seed=0, epochs=2, progress=False,
+          overrides=TINY)
+    return out

@@ -31,6 +31,7 @@ from workbench.fsio import FolderLock, atomic_write_json, read_json
 from workbench.runs import RunFolder, require_run
 
 from test_pretrain import TINY
+from test_policy import TINY as TINY_POLICY
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTED = ["--task", "pick_cup", "--device", "scripted", "--headless", "--image-size", "16"]
@@ -110,10 +111,19 @@ def run_copy(trained_run, tmp_path) -> Path:
     (["bench", "sim", "--steps", "-5"], "--steps", "integer >= 1"),
     (["bench", "experts", "--episodes", "0"], "--episodes", "integer >= 1"),
     (["bench", "experts", "--workers", "0"], "--workers", "integer in 1..64"),
+    (["train", "--data", "DATA", "--no-encoders", "--epochs", "0"], "--epochs", "integer >= 1"),
+    (["train", "--data", "DATA", "--no-encoders", "--seed", "-3"], "--seed", "integer in 0.."),
+    (["eval", "--policy", "DATA", "--task", "pick_cup", "--trials", "0"], "--trials", "integer >= 1"),
+    (["eval", "--policy", "DATA", "--task", "pick_cup", "--trials", "2", "--workers", "0"], "--workers",
+     "integer in 1..64"),
+    (["eval", "--policy", "DATA", "--task", "pick_cup", "--trials", "2", "--action-steps", "0"], "--action-steps",
+     "integer >= 1"),
+    (["eval", "--policy", "DATA", "--task", "pick_cup", "--trials", "2", "--max-steps", "-1"], "--max-steps",
+     "integer >= 1"),
 ])
 def test_numeric_flags_are_checked_before_anything_is_created(tiny_dataset, tmp_path, args, flag, expected):
     args = [str(tiny_dataset) if a == "DATA" else a for a in args]
-    if args[0] in ("collect", "pretrain"):
+    if args[0] in ("collect", "pretrain", "train", "eval"):
         args += ["--out", tmp_path / "out"]
     assert_one_error(workbench(*args), None, args[0], f"argument {flag}: ", expected)
     assert not (tmp_path / "out").exists()
@@ -363,6 +373,48 @@ def test_damaged_run_files_are_named(run_copy, tiny_dataset, tmp_path, name, con
     (run_copy / name).write_bytes(content)
     rc = main(["analyze", "--encoders", str(run_copy), "--data", str(tiny_dataset), "--out", str(tmp_path / "a.json")])
     assert_one_error(rc, capsys.readouterr().err, "analyze", f"{run_copy / name}: damaged", expected)
+
+
+@pytest.mark.parametrize("name, content, expected", [
+    ("policy_ema.safetensors", b"\x10\x00\x00\x00\x00\x00\x00\x00{", "not a readable safetensors file"),
+    ("config.json", b"{}", "missing key(s) 'kind'"),
+    ("config.json", b'{"kind": "workbench policy", "policy": ', "not valid JSON"),
+    ("run.json", b'"done"', "expected a JSON object, got str"),
+])
+def test_damaged_policy_files_are_named(tiny_policy, tmp_path, name, content, expected, capsys):
+    run = tmp_path / "policy"
+    shutil.copytree(tiny_policy, run)
+    (run / name).write_bytes(content)
+    rc = main(["eval", "--policy", str(run), "--task", "pick_cup", "--trials", "1", "--out", str(tmp_path / "e")])
+    assert_one_error(rc, capsys.readouterr().err, "eval", f"{run / name}: damaged", expected)
+    assert not (tmp_path / "e" / "eval.json").exists()
+
+
+def test_interrupted_training_exits_130_and_resumes(tiny_dataset, tmp_path, monkeypatch, capsys):
+    import workbench.learn.train as tr
+
+    real = tr._save_checkpoint
+    calls = []
+
+    def save_then_stop(*args, **kwargs):         # Ctrl-C right after the first epoch's checkpoint
+        real(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 1:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(tr, "_save_checkpoint", save_then_stop)
+    monkeypatch.setattr(tr, "PRESETS", {"quick": dataclasses.replace(tr.PRESETS["quick"], **TINY_POLICY)})
+    argv = ["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--obs", "vision", "--epochs", "2"]
+    rc = main(argv)
+    lines = error_lines(capsys.readouterr().err)
+    assert rc == 130 and len(lines) == 1 and "keeps the checkpoint of epoch 1 of 2 (--resume continues it)" in lines[0]
+    assert json.loads((tmp_path / "p" / "run.json").read_text())["state"] == "interrupted"
+    assert json.loads((tmp_path / "p" / "config.json").read_text())["epochs_done"] == 1
+    rc = main(argv)                                   # the same command again is refused ...
+    assert rc == 2 and "--resume to continue it" in capsys.readouterr().err
+    assert main(argv + ["--resume"]) == 0             # ... and continues with --resume
+    assert json.loads((tmp_path / "p" / "config.json").read_text())["epochs_done"] == 2
+    assert json.loads((tmp_path / "p" / "run.json").read_text())["state"] == "complete"
 
 
 def test_damaged_run_file_is_one_line_from_a_subprocess(run_copy, tiny_dataset, tmp_path):

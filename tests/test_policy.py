@@ -51,14 +51,6 @@ def test_action_chunks_repeat_the_last_action_past_the_end(tiny_dataset):
     assert data.chunks[first.length].tolist() == [first.length + k for k in range(16)]   # 2nd episode's own
 
 
-@pytest.fixture(scope="module")
-def tiny_policy(tiny_dataset, tmp_path_factory):
-    out = tmp_path_factory.mktemp("policy") / "run"
-    train(tiny_dataset, out, None, obs="vision+sensors", preset="quick", seed=0, epochs=2, progress=False,
-          overrides=TINY)
-    return out
-
-
 def test_train_writes_a_complete_run(tiny_policy, tiny_dataset):
     files = {p.name for p in tiny_policy.iterdir()}
     assert {"policy.safetensors", "policy_ema.safetensors", "train_state.pt", "config.json", "curve.json",

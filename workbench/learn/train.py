@@ -24,7 +24,6 @@ DistributedSampler-style split of `order` and a DDP wrapper around `model`.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import pickle
 import time
@@ -33,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
 from .. import __version__
 from ..data.dataset import Dataset, load_dataset
 from ..errors import WorkbenchError
@@ -335,10 +335,10 @@ def _dataset_task(ds: Dataset) -> str:
 
 
 def _image_format(ds: Dataset) -> str:
-    index = Path(ds.root) / "index.json"
+    """The dataset's image codec (index.json's setting; robot bags without one: JPEG, the usual)."""
     try:
-        return json.loads(index.read_text())["settings"]["image_format"]
-    except (OSError, ValueError, KeyError, TypeError):
+        return read_json(Path(ds.root) / "index.json", ("settings",))["settings"]["image_format"]
+    except (OSError, WorkbenchError, KeyError, TypeError):
         return "jpeg"
 
 
