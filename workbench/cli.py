@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -327,6 +328,9 @@ def main(argv: list[str] | None = None) -> int:
         return commands[args.verb](args)
     except WorkbenchError as e:
         return fail(args.verb, str(e))
+    except BrokenPipeError:                # the reader went away (`workbench info DIR | head`): not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except OSError as e:
         return fail(args.verb, os_error_line(e))
     except KeyboardInterrupt:
