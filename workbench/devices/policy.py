@@ -47,7 +47,6 @@ class PolicyDevice(Device):
         sensors = policy.meta.get("sensors") or {}
         self.history, self.relative = sensors.get("history", 0), sensors.get("relative", True)
         self.channels = {m: sc.channels for m, sc in self.model.shapes.sensors.items()}
-        self.inference_s: list[float] = []
         self.reset()
 
     def reset(self) -> None:
@@ -55,7 +54,7 @@ class PolicyDevice(Device):
         self.buffers = {m: SampleBuffer(c, max(self.history, ZERO_POINT_SAMPLES)) for m, c in self.channels.items()}
         self.first = {m: [] for m in self.channels}          # the episode's first samples (zero point)
         self.queue: deque = deque()
-        self.inference_s = []
+        self.inference_s: list[float] = []          # seconds per prediction, observation encoding included
 
     def _remember(self, obs: Observation) -> None:
         """Every step, predicting or not: the buffers must hold every 100 Hz sample."""

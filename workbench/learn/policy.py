@@ -323,15 +323,14 @@ class DiffusionPolicy(nn.Module):
 
     # inference
     @torch.no_grad()
-    def predict_chunk(self, obs: dict, generator: torch.Generator | None = None,
-                      noise: torch.Tensor | None = None) -> torch.Tensor:
-        """[B, horizon, A] actions in raw units, by `inference_steps` DDIM steps from `noise` (drawn
-        from `generator` if not given)."""
+    def predict_chunk(self, obs: dict, generator: torch.Generator | None = None) -> torch.Tensor:
+        """[B, horizon, A] actions in raw units, by `inference_steps` DDIM steps from noise drawn
+        from `generator` (a fresh draw per chunk: one draw reused for a whole episode was measured
+        to lock the arm in place, 1/20 successes on PickCup against 10/20)."""
         conds = self.encoder(self.normalize_obs(obs))
         b = conds[0].shape[0]
-        if noise is None:
-            noise = torch.randn((b, self.cfg.horizon, self.shapes.action_dim), generator=generator, device="cpu")
-        x = noise.to(conds[0].device)
+        x = torch.randn((b, self.cfg.horizon, self.shapes.action_dim), generator=generator, device="cpu")
+        x = x.to(conds[0].device)
         sched = self.sample_scheduler
         for t in sched.timesteps:
             eps = self.noise_net(x, t.expand(b).to(x.device), conds)
