@@ -26,6 +26,7 @@ from .fsio import atomic_write_json
 from .phases import contact_onset, phase_labels
 from .tasks import load_task
 from .workers import worker_pool
+from .world import WorldConfig
 
 SUCCESS_HOLD_S = 1.0
 
@@ -106,7 +107,8 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
            "time_to_success_s": round(result.success_step / hz, 3) if result.success else None,
            "contact_onset": onset, "predictions": len(inference_ms),
            "inference_ms_median": round(float(np.median(inference_ms)), 2),
-           "inference_ms_p95": round(float(np.percentile(inference_ms, 95)), 2)}
+           "inference_ms_p95": round(float(np.percentile(inference_ms, 95)), 2),
+           "inference_ms": inference_ms}               # pooled over trials by `evaluate`, then dropped
     if not result.success:
         lost = "" if result.success_step is None else f", success at step {result.success_step} not held"
         row["failure"] = f"step limit {result.steps} reached{lost}, " + \
@@ -169,7 +171,6 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
         raise WorkbenchError(f"--action-steps {cfg.action_steps} outside 1..{policy.config.horizon} (the horizon)")
     seeds = trial_seeds(cfg, policy.train_seeds)
     size = int(policy.meta["render"]["image_size"])
-    from .world import WorldConfig
     limit = task.max_steps(WorldConfig().control_hz)
     writer = None
     if cfg.record is not None:
@@ -217,16 +218,17 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
             writer.close()
         if logger is not None:
             logger.close()
-    inference = [r["inference_ms_median"] for r in rows]
+    inference = np.concatenate([r.pop("inference_ms") for r in rows])     # every prediction of every trial
     successes = sum(r["success"] for r in rows)
     report = {
         "task": cfg.task, "trials": len(rows), "successes": successes,
         "success_rate": round(successes / len(rows), 4), "policy": str(Path(cfg.policy).resolve()),
         "policy_obs": policy.meta["obs"], "epochs": policy.meta["epochs_done"],
         "action_steps": cfg.action_steps or policy.config.action_steps, "horizon": policy.config.horizon,
-        "max_steps": min(cfg.max_steps or limit, limit), "seeds": [seeds[0], seeds[-1]], "workers": cfg.workers, "wall_s": round(time.perf_counter() - start, 1),
+        "max_steps": min(cfg.max_steps or limit, limit), "seeds": [seeds[0], seeds[-1]], "workers": cfg.workers,
+        "wall_s": round(time.perf_counter() - start, 1),
         "inference_ms_median": round(float(np.median(inference)), 2),
-        "inference_ms_p95": round(float(np.percentile([r["inference_ms_p95"] for r in rows], 95)), 2),
+        "inference_ms_p95": round(float(np.percentile(inference, 95)), 2),
         "recorded": str(cfg.record) if cfg.record else None,
         "per_trial": rows,
     }
