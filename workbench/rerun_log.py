@@ -42,6 +42,18 @@ def spawn_viewer(rec: rr.RecordingStream, **kwargs) -> None:
     rr.spawn(executable_path=str(exe) if exe else None, recording=rec, **kwargs)
 
 
+def training_recording(spawn: bool, save: Path | None, app_id: str) -> rr.RecordingStream | None:
+    """A plain recording stream for a training loop's curves (None when neither flag is set)."""
+    if not spawn and save is None:
+        return None
+    rec = rr.RecordingStream(app_id)
+    if save is not None:
+        rec.save(str(save))
+    if spawn:
+        spawn_viewer(rec)
+    return rec
+
+
 class RerunLogger:
     """One recording stream; `spawn` opens/connects a viewer, `save` writes an .rrd file headless."""
 

@@ -210,7 +210,8 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
             run.finish()
             return {"method": method, "epochs": 0, "best_epoch": 0, "best_val_loss": None, "interrupted": False,
                     "checkpoint": True, "out": str(out)}
-        logger = _rerun_logger(rerun, rerun_save)
+        from ..rerun_log import training_recording
+        logger = training_recording(rerun, rerun_save, "workbench-pretrain")
         curve = [{"epoch": 0, "train_loss": None, "val_loss": validate(), "temperature": float(objective.tau.detach())}]
         summary = {"method": method, "initial_val_loss": curve[0]["val_loss"],
                    "log_val_batch": float(np.log(val_bs)), "image_encoder": image_init}
@@ -296,19 +297,6 @@ def _write_curve(out: Path, curve: list[dict]) -> None:
     fig.tight_layout()
     atomic_savefig(out / "curve.png", fig, dpi=100)
     plt.close(fig)
-
-
-def _rerun_logger(spawn: bool, save: Path | None):
-    if not spawn and save is None:
-        return None
-    import rerun as rr
-    rec = rr.RecordingStream("workbench-pretrain")
-    if save is not None:
-        rec.save(str(save))
-    if spawn:
-        from ..rerun_log import spawn_viewer
-        spawn_viewer(rec)
-    return rec
 
 
 # --- loading ---------------------------------------------------------------------------------

@@ -244,7 +244,8 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
         "device": str(dev), "parameters": sum(p.numel() for p in model.parameters()),
     }
     autocast = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
-    logger = _rerun(rerun, rerun_save)
+    from ..rerun_log import training_recording
+    logger = training_recording(rerun, rerun_save, "workbench-train")
     from tqdm import tqdm
     bar = tqdm(total=total_steps, initial=start_epoch * steps_per_epoch, desc=f"train {obs}", unit="step",
                disable=not progress, dynamic_ncols=True)
@@ -406,18 +407,6 @@ def _plot_curve(out: Path, curve: dict) -> None:
 def _rr():
     import rerun as rr
     return rr
-
-
-def _rerun(spawn: bool, save: Path | None):
-    if not spawn and save is None:
-        return None
-    rr = _rr()
-    rec = rr.RecordingStream("workbench-train")
-    if save is not None:
-        rec.save(str(save))
-    if spawn:
-        rec.spawn()
-    return rec
 
 
 # --- loading -----------------------------------------------------------------------------------
