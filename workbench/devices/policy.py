@@ -71,7 +71,8 @@ class PolicyDevice(Device):
         for cam in self.cfg.cameras:
             rgb = decode_image(encode_image(obs.images[cam], self.image_format))
             images[cam] = torch.from_numpy(resize_images(rgb[None], self.cfg.image_size).copy())
-        out = {"images": images, "state": torch.from_numpy(np.asarray(obs.state, np.float32))[None]}
+        out = {"images": images, "state": torch.from_numpy(np.asarray(obs.state, np.float32))[None],
+               "joints": torch.from_numpy(np.asarray(obs.joints, np.float32))[None]}
         for m in self.channels:
             h = self.buffers[m].history(self.history).astype(np.float32)
             if self.relative:

@@ -50,6 +50,7 @@ class PolicyConfig:
     dropout: float = 0.1
     horizon: int = 16                             # predicted actions per chunk
     action_steps: int = 8                         # executed per prediction (receding horizon)
+    relative_actions: bool = False                # arm targets as offsets from the measured joints at t
     train_timesteps: int = 100
     inference_steps: int = 8
     noise_per_obs: int = 1                        # noise draws per encoded observation in training
@@ -84,7 +85,7 @@ PRESETS = {
     # Sized for a 2-core CPU (README lists every deviation).
     "quick": PolicyConfig(image_size=64, image_encoder="cnn", image_pool="keypoints", random_shift=4, hidden=128,
                           heads=4, ff=256, layers=3, epochs=10, batch=64, lr=1e-3, betas=(0.9, 0.999),
-                          warmup_steps=200, noise_per_obs=2, sensor_preset="quick"),
+                          warmup_steps=200, noise_per_obs=2, relative_actions=True, sensor_preset="quick"),
 }
 
 
@@ -309,11 +310,22 @@ class DiffusionPolicy(nn.Module):
     def unnormalize_actions(self, a: torch.Tensor) -> torch.Tensor:
         return (a + 1) / 2 * (self.action_high - self.action_low) + self.action_low
 
+    def action_reference(self, obs: dict) -> torch.Tensor | None:
+        """[B, 1, A]: what relative actions are offsets from (the measured arm joints at t; the
+        gripper opening stays absolute), or None for absolute actions."""
+        if not self.cfg.relative_actions:
+            return None
+        arm = obs["joints"][:, :6]
+        return torch.cat([arm, arm.new_zeros(arm.shape[0], self.shapes.action_dim - 6)], dim=1)[:, None]
+
     # training
     def loss(self, obs: dict, actions: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
         """ε-prediction MSE; `noise_per_obs` noise draws share one observation encoding."""
         conds = self.encoder(self.normalize_obs(obs))
         k = self.cfg.noise_per_obs
+        ref = self.action_reference(obs)
+        if ref is not None:
+            actions = actions - ref
         x0 = self.normalize_actions(actions).repeat_interleave(k, 0)
         conds = [c.repeat_interleave(k, 0) for c in conds]
         noise = torch.randn(x0.shape, generator=generator, device="cpu").to(x0.device)
@@ -335,7 +347,9 @@ class DiffusionPolicy(nn.Module):
         for t in sched.timesteps:
             eps = self.noise_net(x, t.expand(b).to(x.device), conds)
             x = sched.step(eps, t, x).prev_sample
-        return self.unnormalize_actions(x.clamp(-1, 1))
+        actions = self.unnormalize_actions(x.clamp(-1, 1))
+        ref = self.action_reference(obs)
+        return actions if ref is None else actions + ref
 
 
 class EMA:

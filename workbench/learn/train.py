@@ -84,6 +84,7 @@ class PolicyData:
     """Every control step of every episode, flattened; `chunks[i]` indexes a_t..a_{t+H-1}."""
     images: dict[str, np.ndarray]         # camera -> [N, S, S, 3] uint8
     state: np.ndarray                     # [N, P] q_t
+    joints: np.ndarray                    # [N, J] measured joint positions (relative actions' reference)
     sensors: dict[str, np.ndarray]        # modality -> [N, L, C] float32 (zero-point relative counts)
     action: np.ndarray                    # [N, A]
     chunks: np.ndarray                    # [N, H] int
@@ -95,7 +96,7 @@ class PolicyData:
     @classmethod
     def build(cls, ds: Dataset, cfg: PolicyConfig, sensors: SensorInput | None) -> "PolicyData":
         images = {c: [] for c in cfg.cameras}
-        state, action, chunks, episode = [], [], [], []
+        state, joints, action, chunks, episode = [], [], [], [], []
         hist = {m: [] for m in (MODALITIES if sensors else ())}
         offset = 0
         for e, ep in enumerate(ds.episodes):
@@ -105,6 +106,7 @@ class PolicyData:
                                          f"{', '.join(cfg.cameras)}")
                 images[c].append(ep.images[c])
             state.append(ep.state)
+            joints.append(ep.joints)
             action.append(ep.action)
             t = np.arange(ep.length)
             chunks.append(offset + np.minimum(t[:, None] + np.arange(cfg.horizon)[None], ep.length - 1))
@@ -113,7 +115,7 @@ class PolicyData:
                 hist[m].append(sensor_histories(ep, m, sensors.history, sensors.relative))
             offset += ep.length
         return cls({c: np.concatenate(v) for c, v in images.items()}, np.concatenate(state).astype(np.float32),
-                   {m: np.concatenate(v) for m, v in hist.items()}, np.concatenate(action).astype(np.float32),
+                   np.concatenate(joints).astype(np.float32), {m: np.concatenate(v) for m, v in hist.items()}, np.concatenate(action).astype(np.float32),
                    np.concatenate(chunks), np.concatenate(episode))
 
     def batch(self, idx: np.ndarray, device: torch.device, shift: int = 0,
@@ -122,7 +124,8 @@ class PolicyData:
         images = {c: random_shift(torch.from_numpy(v[idx]), shift, generator) if shift else torch.from_numpy(v[idx])
                   for c, v in self.images.items()}
         obs = {"images": {c: v.to(device) for c, v in images.items()},
-               "state": torch.from_numpy(self.state[idx]).to(device)}
+               "state": torch.from_numpy(self.state[idx]).to(device),
+               "joints": torch.from_numpy(self.joints[idx]).to(device)}
         for m, v in self.sensors.items():
             obs[m] = torch.from_numpy(v[idx]).to(device)
         return obs, torch.from_numpy(self.action[self.chunks[idx]]).to(device)
@@ -136,7 +139,10 @@ def build_policy(cfg: PolicyConfig, data: PolicyData, sensors: SensorInput | Non
     with torch.no_grad():
         model.state_mean.copy_(torch.from_numpy(data.state.mean(0)))
         model.state_std.copy_(torch.from_numpy(np.maximum(data.state.std(0), 1e-3)))
-        low, high = data.action.min(0), data.action.max(0)
+        targets = data.action[data.chunks]                                        # [N, H, A]
+        if cfg.relative_actions:
+            targets = targets - model.action_reference({"joints": torch.from_numpy(data.joints)}).numpy()
+        low, high = targets.min((0, 1)), targets.max((0, 1))
         pad = np.maximum(1e-2 - (high - low), 0) / 2          # a (nearly) constant dimension keeps a 1 cm / 10 mrad span
         model.action_low.copy_(torch.from_numpy(low - pad))
         model.action_high.copy_(torch.from_numpy(high + pad))
