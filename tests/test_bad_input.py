@@ -120,10 +120,15 @@ def run_copy(trained_run, tmp_path) -> Path:
      "integer >= 1"),
     (["eval", "--policy", "DATA", "--task", "pick_cup", "--trials", "2", "--max-steps", "-1"], "--max-steps",
      "integer >= 1"),
+    (["eval", "--policy", "DATA", "--task", "pick_cup", "--trials", "2", "--min-success", "1.5"], "--min-success",
+     "a number in 0.0..1.0, got '1.5'"),
+    (["run", "--task", "pick_cup", "--seeds", "0"], "--seeds", "integer >= 1, got '0'"),
+    (["run", "--task", "pick_cup", "--conditions", "propra,clip"], "--conditions",
+     "unknown condition 'clip'; expected a comma-separated list of: vision, none, image, image-pair, propra"),
 ])
 def test_numeric_flags_are_checked_before_anything_is_created(tiny_dataset, tmp_path, args, flag, expected):
     args = [str(tiny_dataset) if a == "DATA" else a for a in args]
-    if args[0] in ("collect", "pretrain", "train", "eval"):
+    if args[0] in ("collect", "pretrain", "train", "eval", "run"):
         args += ["--out", tmp_path / "out"]
     assert_one_error(workbench(*args), None, args[0], f"argument {flag}: ", expected)
     assert not (tmp_path / "out").exists()

@@ -26,9 +26,3 @@ def test_bench_sim_json_is_parseable():
                                          "physics+sensors+cameras224"]
     assert all(r["steps_per_s"] > 0 and r["realtime_factor"] == pytest.approx(r["steps_per_s"] / 30, abs=0.01)
                for r in rows)
-
-
-@pytest.mark.parametrize("verb", ["run"])
-def test_unbuilt_verbs_say_so_and_exit_2(verb, capsys):
-    assert main([verb]) == 2
-    assert capsys.readouterr().err.strip() == f"workbench {verb}: not built yet"

@@ -136,7 +136,8 @@ def test_eval_reports_every_trial_and_workers_match_serial(tiny_policy, tmp_path
     assert all(k in t for t in serial["per_trial"] for k in keys)
     assert [t["seed"] for t in serial["per_trial"]] == [1000, 1001]           # past the training seeds 0..2
     assert all(t["steps"] == 40 and t["predictions"] == 5 for t in serial["per_trial"])
-    strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith("inference")} for r in rows]   # noqa: E731
+    strip = lambda rows: [{k: v for k, v in r.items() if not k.startswith(("inference", "wall"))}   # noqa: E731
+                          for r in rows]                                     # timings differ, nothing else
     assert strip(serial["per_trial"]) == strip(parallel["per_trial"])
     # the recorded rollouts are episode bags by the same contract, device "policy"
     from workbench.data.dataset import load_dataset

@@ -8,10 +8,9 @@ import os
 import sys
 from pathlib import Path
 
-from .cliargs import Parser, fail, int_range, os_error_line, out_dir, out_file, seed_int
+from .cliargs import Parser, fail, float_range, int_range, os_error_line, out_dir, out_file, seed_int
 from .errors import WorkbenchError
 
-NOT_BUILT = ("run",)
 MAX_WORKERS = 64
 
 
@@ -156,7 +155,7 @@ def _cmd_train(args) -> int:
 
 def _cmd_eval(args) -> int:
     from .display import require_viewer
-    from .evaluate import EvalConfig, evaluate
+    from .evaluate import EvalConfig, below_floor, evaluate, write_junit
 
     if args.rerun:
         require_viewer()
@@ -171,7 +170,14 @@ def _cmd_eval(args) -> int:
     _print_table(rows)
     print(f"{r['task']}: {r['successes']}/{r['trials']} successful ({100 * r['success_rate']:.0f} %), seeds "
           f"{r['seeds'][0]}..{r['seeds'][1]}, inference median {r['inference_ms_median']:.1f} ms / p95 "
-          f"{r['inference_ms_p95']:.1f} ms per chunk; wrote {Path(args.out or args.policy) / 'eval.json'}")
+          f"{r['inference_ms_p95']:.1f} ms per chunk; wrote {Path(args.out or args.policy) / 'eval.json'}"
+          + (f" and {args.junit}" if args.junit else ""))
+    if args.junit:
+        write_junit(args.junit, r, args.min_success)
+    short = below_floor(r, args.min_success)
+    if short:                              # a check that failed, not bad input: exit 1
+        print(f"workbench eval: {short}", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -211,9 +217,25 @@ def _cmd_bench(args) -> int:
     return 0
 
 
-def _not_built(verb: str) -> int:
-    print(f"workbench {verb}: not built yet", file=sys.stderr)
-    return 2
+def _cmd_run(args) -> int:
+    from .display import require_viewer
+    from .pipeline import RunConfig, RunInterrupted, run_pipeline, summary_lines
+
+    if args.rerun:
+        require_viewer()
+    cfg = RunConfig(task=args.task, out=args.out, preset=args.preset, conditions=args.conditions, seeds=args.seeds,
+                    trials=args.trials, data=Path(args.data) if args.data else None, episodes=args.episodes,
+                    image_size=args.image_size, epochs=args.epochs, pretrain_epochs=args.pretrain_epochs,
+                    max_steps=args.max_steps, workers=args.workers, rerun=args.rerun, rerun_save=args.rerun_save)
+    try:
+        results = run_pipeline(cfg)
+    except RunInterrupted as e:
+        print(f"workbench run: interrupted in {e.stage}; finished stages are kept in {args.out}: "
+              "run the same command again to resume", file=sys.stderr)
+        return 130
+    print("\n".join(summary_lines(results)))
+    print(f"wrote {args.out / 'results.json'}, {args.out / 'results.md'} and {args.out / 'plots'}/")
+    return 0
 
 
 def _add_rerun_flags(p: argparse.ArgumentParser) -> None:
@@ -294,13 +316,39 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--action-steps", type=int_range(1), help="actions executed per prediction (default: the run's, 8)")
     ev.add_argument("--max-steps", type=int_range(1), help="cap each trial at this many control steps (default: the "
                                                           "task's time limit)")
+    ev.add_argument("--min-success", type=float_range(0.0, 1.0), metavar="R",
+                    help="exit 1 (after writing eval.json) when the success rate is below R, 0..1: a CI gate")
+    ev.add_argument("--junit", type=out_file, metavar="FILE.xml",
+                    help="also write JUnit XML, one test case per trial (failed rollouts as failures)")
     _add_rerun_flags(ev)
     ana = sub.add_parser("analyze", help="representation probes: time to contact, retrieval, holdout")
     ana.add_argument("--encoders", required=True, help="a `workbench pretrain` run folder")
     ana.add_argument("--data", required=True, help="demonstration dataset folder")
     ana.add_argument("--holdout", help="recordings of policy execution, probed without refitting")
     ana.add_argument("--out", type=out_file, required=True, help="JSON file to write")
-    sub.add_parser("run", help="train and evaluate every condition for a task, print the paper's tables")
+    from .pipeline import ORDER, parse_conditions
+    run = sub.add_parser("run", help="collect, pretrain, train and evaluate every condition for a task; the "
+                                     "paper's tables (resumable)")
+    run.add_argument("--task", required=True, help="task name (see `workbench tasks`)")
+    run.add_argument("--out", type=out_dir, required=True,
+                     help="the run's folder (created; the same command on it again resumes it)")
+    run.add_argument("--preset", choices=["quick", "paper"], default="quick")
+    run.add_argument("--conditions", type=parse_conditions, default=("propra",), metavar="C[,C...]",
+                     help=f"comma-separated, of: {', '.join(ORDER)} (default propra)")
+    run.add_argument("--seeds", type=int_range(1), default=1,
+                     help="seeds 0..N-1, each pretraining and policy (default 1; the paper: 3)")
+    run.add_argument("--trials", type=int_range(1), default=20, help="rollouts per policy (default 20)")
+    run.add_argument("--data", help="a dataset of --task to use (default: collect --episodes scripted ones into "
+                                    "OUT/data)")
+    run.add_argument("--episodes", type=int_range(1), help="demonstrations to collect (default 50)")
+    run.add_argument("--image-size", type=int_range(*SIZE_RANGE),
+                     help="camera resolution of the collected data (default 96 with --preset quick, 224 with paper)")
+    run.add_argument("--epochs", type=int_range(1), help="policy epochs (default: the preset's)")
+    run.add_argument("--pretrain-epochs", type=int_range(1), help="pretraining epochs (default: the preset's)")
+    run.add_argument("--max-steps", type=int_range(1), help="cap each rollout at this many control steps")
+    run.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=2,
+                     help="processes for collection and rollouts (default 2)")
+    _add_rerun_flags(run)
     bench = sub.add_parser("bench", help="speed benchmarks")
     bench.add_argument("what", choices=["sim", "experts", "pretrain", "policy", "all"],
                        help="sim: control steps/s; experts: scripted-expert success and episode statistics; "
@@ -321,10 +369,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "info": _cmd_info,
                 "pretrain": _cmd_pretrain, "train": _cmd_train, "eval": _cmd_eval, "analyze": _cmd_analyze,
-                "bench": _cmd_bench}
+                "run": _cmd_run, "bench": _cmd_bench}
     try:
-        if args.verb in NOT_BUILT:
-            return _not_built(args.verb)
         return commands[args.verb](args)
     except WorkbenchError as e:
         return fail(args.verb, str(e))

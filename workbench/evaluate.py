@@ -13,6 +13,7 @@ predicate and, for the report, the episode's contact onset from the tactile stre
 from __future__ import annotations
 
 import time
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from .collect import EpisodeRecorder, make_world
 from .data.dataset import DatasetWriter
 from .episode import EpisodeLoop
 from .errors import WorkbenchError
-from .fsio import atomic_write_json
+from .fsio import atomic_write_bytes, atomic_write_json
 from .phases import contact_onset, phase_labels
 from .tasks import load_task
 from .workers import worker_pool
@@ -72,6 +73,7 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
 
     from .rerun_log import log_live_step
 
+    started = time.perf_counter()
     on_chunk = _chunk_logger(logger, index, world) if logger is not None else None
     device = PolicyDevice(policy, seed, action_steps, on_chunk)
     loop = EpisodeLoop(world, task, seed, device, stop_after_success_s=SUCCESS_HOLD_S)
@@ -108,6 +110,7 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
            "contact_onset": onset, "predictions": len(inference_ms),
            "inference_ms_median": round(float(np.median(inference_ms)), 2),
            "inference_ms_p95": round(float(np.percentile(inference_ms, 95)), 2),
+           "wall_s": round(time.perf_counter() - started, 2),
            "inference_ms": inference_ms}               # pooled over trials by `evaluate`, then dropped
     if not result.success:
         lost = "" if result.success_step is None else f", success at step {result.success_step} not held"
@@ -234,3 +237,47 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     }
     atomic_write_json(out / "eval.json", report)
     return report
+
+
+# --- CI gate: a success floor and JUnit XML ---------------------------------------------------------
+
+def below_floor(report: dict, min_success: float | None) -> str | None:
+    """The line `eval --min-success` prints when the success rate is below the floor (else None)."""
+    if min_success is None or report["success_rate"] >= min_success:
+        return None
+    return (f"success rate {report['success_rate']:.2f} ({report['successes']}/{report['trials']}) "
+            f"below --min-success {min_success:.2f}")
+
+
+def junit_xml(report: dict, min_success: float | None = None) -> bytes:
+    """eval.json as JUnit XML: one test case per trial (a failed rollout is a failed test case
+    carrying the trial's failure message), which CI systems show as test results."""
+    failures = report["trials"] - report["successes"]
+    suites = ET.Element("testsuites", name="workbench eval", tests=str(report["trials"]), failures=str(failures),
+                        errors="0", time=f"{report['wall_s']:.2f}")
+    suite = ET.SubElement(suites, "testsuite", name=f"workbench eval {report['task']}", tests=str(report["trials"]),
+                          failures=str(failures), errors="0", skipped="0", time=f"{report['wall_s']:.2f}")
+    props = ET.SubElement(suite, "properties")
+    for name, value in (("policy", report["policy"]), ("task", report["task"]),
+                        ("success_rate", report["success_rate"]), ("min_success", min_success),
+                        ("seeds", f"{report['seeds'][0]}..{report['seeds'][1]}"), ("max_steps", report["max_steps"]),
+                        ("action_steps", report["action_steps"])):
+        if value is not None:
+            ET.SubElement(props, "property", name=name, value=str(value))
+    for t in report["per_trial"]:
+        case = ET.SubElement(suite, "testcase", classname=report["task"], name=f"seed_{t['seed']}",
+                             time=f"{t.get('wall_s', 0.0):.2f}")
+        cprops = ET.SubElement(case, "properties")
+        for key in ("seed", "steps", "success_step", "time_to_success_s", "contact_onset"):
+            ET.SubElement(cprops, "property", name=key, value="-" if t.get(key) is None else str(t[key]))
+        if not t["success"]:
+            message = t.get("failure", "no success")
+            failure = ET.SubElement(case, "failure", message=message, type="RolloutFailure")
+            failure.text = f"{report['task']} seed {t['seed']}: {message}"
+    ET.indent(suites)
+    return ET.tostring(suites, encoding="utf-8", xml_declaration=True)
+
+
+def write_junit(path: Path, report: dict, min_success: float | None = None) -> None:
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(Path(path), junit_xml(report, min_success) + b"\n")

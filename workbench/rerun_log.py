@@ -18,20 +18,27 @@ from .phases import CONTACT_THRESHOLD_AD, PHASE_NAMES
 STATE_NAMES = ["x", "y", "z", "rx", "ry", "rz", "finger_left", "finger_right"]
 
 
+def episode_views(policy: bool = False, prefix: str = "", name: str | None = None) -> rrb.Horizontal:
+    """Cameras beside the sensor, state, action and phase series of the episodes logged under
+    `prefix` (`RerunLogger(prefix=...)`); `policy` adds the predicted chunk views of a rollout."""
+    at = (lambda path: f"{prefix}/{path}") if prefix else (lambda path: path)   # noqa: E731
+    left = [rrb.Spatial2DView(origin=at("camera/hand"), name="hand camera"),
+            rrb.Spatial2DView(origin=at("camera/front"), name="front camera")]
+    if policy:
+        left.append(rrb.Spatial3DView(origin=at("policy"), name="predicted TCP path (each chunk)"))
+    return rrb.Horizontal(
+        rrb.Vertical(*left),
+        rrb.Vertical(rrb.TimeSeriesView(origin=at("sensors/tactile"), name="tactile [AD]"),
+                     rrb.TimeSeriesView(origin=at("sensors/proximity"), name="proximity [AD]"),
+                     rrb.TimeSeriesView(origin=at("state"), name="q_t"),
+                     rrb.TimeSeriesView(origin=at("action"), name="a_t"),
+                     rrb.TimeSeriesView(origin=at("phase"), name="phase (0 pre, 1 approach, 2 contact)")),
+        column_shares=[1, 2], name=name)
+
+
 def blueprint(policy: bool = False) -> rrb.Blueprint:
     """The default layout; `policy` adds the predicted chunk views of a rollout."""
-    left = [rrb.Spatial2DView(origin="camera/hand", name="hand camera"),
-            rrb.Spatial2DView(origin="camera/front", name="front camera")]
-    if policy:
-        left.append(rrb.Spatial3DView(origin="policy", name="predicted TCP path (each chunk)"))
-    return rrb.Blueprint(rrb.Horizontal(
-        rrb.Vertical(*left),
-        rrb.Vertical(rrb.TimeSeriesView(origin="sensors/tactile", name="tactile [AD]"),
-                     rrb.TimeSeriesView(origin="sensors/proximity", name="proximity [AD]"),
-                     rrb.TimeSeriesView(origin="state", name="q_t"),
-                     rrb.TimeSeriesView(origin="action", name="a_t"),
-                     rrb.TimeSeriesView(origin="phase", name="phase (0 pre, 1 approach, 2 contact)")),
-        column_shares=[1, 2]))
+    return rrb.Blueprint(episode_views(policy))
 
 
 def spawn_viewer(rec: rr.RecordingStream, **kwargs) -> None:
@@ -54,18 +61,40 @@ def training_recording(spawn: bool, save: Path | None, app_id: str) -> rr.Record
     return rec
 
 
+class Prefixed:
+    """A recording stream whose entity paths all start with `prefix`: the stages of `workbench run`
+    log into one recording, each under its own path."""
+
+    def __init__(self, rec: rr.RecordingStream, prefix: str):
+        self._rec, self._prefix = rec, prefix.strip("/")
+
+    def log(self, path: str, *args, **kwargs) -> None:
+        self._rec.log(f"{self._prefix}/{path}", *args, **kwargs)
+
+    def __getattr__(self, name):             # set_time, flush, ... as the stream's own
+        return getattr(self._rec, name)
+
+
 class RerunLogger:
-    """One recording stream; `spawn` opens/connects a viewer, `save` writes an .rrd file headless."""
+    """One recording stream; `spawn` opens/connects a viewer, `save` writes an .rrd file headless.
+    With `rec`, it logs into that existing stream instead (under `prefix`), which it leaves open.
+    `jpeg_quality` logs camera images JPEG-compressed (a fraction of the raw size)."""
 
     def __init__(self, spawn: bool = False, save: Path | None = None, app_id: str = "workbench",
-                 policy_views: bool = False):
-        self.rec = rr.RecordingStream(app_id)
-        layout = blueprint(policy_views)
-        if save is not None:
-            Path(save).parent.mkdir(parents=True, exist_ok=True)
-            self.rec.save(str(save), default_blueprint=layout)
-        if spawn:
-            spawn_viewer(self.rec, default_blueprint=layout)
+                 policy_views: bool = False, rec: rr.RecordingStream | None = None, prefix: str = "",
+                 jpeg_quality: int | None = None):
+        self.shared = rec is not None
+        self.rec = rec if rec is not None else rr.RecordingStream(app_id)
+        self.jpeg_quality = jpeg_quality
+        if not self.shared:
+            layout = blueprint(policy_views)
+            if save is not None:
+                Path(save).parent.mkdir(parents=True, exist_ok=True)
+                self.rec.save(str(save), default_blueprint=layout)
+            if spawn:
+                spawn_viewer(self.rec, default_blueprint=layout)
+        if prefix:
+            self.rec = Prefixed(self.rec, prefix)
         self.last_phase = None
 
     def set_time(self, episode: int, step: int, seconds: float) -> None:
@@ -86,7 +115,8 @@ class RerunLogger:
                  action: np.ndarray, phase: int | None = None) -> None:
         self.set_time(episode, step, seconds)
         for cam, rgb in images.items():
-            self.rec.log(f"camera/{cam}", rr.Image(rgb))
+            image = rr.Image(rgb)
+            self.rec.log(f"camera/{cam}", image.compress(self.jpeg_quality) if self.jpeg_quality else image)
         self.rec.log("state", rr.Scalars(np.asarray(state, dtype=float)))
         self.rec.log("action", rr.Scalars(np.asarray(action, dtype=float)))
         if phase is not None:
@@ -100,7 +130,8 @@ class RerunLogger:
 
     def close(self) -> None:
         self.rec.flush()
-        self.rec.disconnect()
+        if not self.shared:
+            self.rec.disconnect()
 
 
 def log_live_step(logger: RerunLogger, episode: int, obs, action, resting: dict) -> None:

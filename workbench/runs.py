@@ -3,7 +3,8 @@ marked complete only at the end, so a folder never mixes two runs and a half-wri
 what it lacks.
 
     RUN/run.json   {"verb", "state": running | complete | interrupted | failed, "pid", "started",
-                    "finished", "error"}; written first (running) and last (its final state)
+                    "finished", "error", and the verb's own `info` fields}; written first (running)
+                    and last (its final state)
     RUN/.lock      the writer's lock (fsio.FolderLock): a second writer is refused with its pid
 
 A verb opens its folder in two steps, so a refusal comes before any work and nothing is created
@@ -61,8 +62,10 @@ class RunFolder:
     being written by another process, or holding files that are not a run, is always refused.
     """
 
-    def __init__(self, path: Path, verb: str, overwrite: bool = False, resume: bool | None = None):
+    def __init__(self, path: Path, verb: str, overwrite: bool = False, resume: bool | None = None,
+                 info: dict | None = None):
         self.path, self.verb, self.overwrite, self.resume = Path(path), verb, overwrite, resume
+        self.info = dict(info or {})             # extra fields of run.json (e.g. `run`'s task and settings)
         self.lock: FolderLock | None = None
         self.state: str | None = None
         self.previous = self._check()
@@ -109,7 +112,7 @@ class RunFolder:
         self.state = state
         if state == "running":
             self._started = _now()
-        marker = {"verb": self.verb, "state": state, "pid": os.getpid(), "started": self._started}
+        marker = {**self.info, "verb": self.verb, "state": state, "pid": os.getpid(), "started": self._started}
         if state != "running":
             marker["finished"] = _now()
         if error:
@@ -126,7 +129,8 @@ class RunFolder:
     def __exit__(self, exc_type, exc, tb) -> None:
         if self.state == "running":
             try:
-                self._mark("interrupted" if exc_type is KeyboardInterrupt else "failed",
+                self._mark("interrupted" if exc_type is not None and issubclass(exc_type, KeyboardInterrupt)
+                           else "failed",
                            None if exc is None else str(exc) or exc_type.__name__)
             except OSError:
                 pass                             # a full disk: the marker stays "running", which says as much

@@ -1,0 +1,236 @@
+"""`workbench run` (the one-command pipeline) and `workbench eval`'s CI gate (--min-success, --junit)."""
+
+import dataclasses
+import re
+import subprocess
+import time
+import xml.etree.ElementTree as ET
+
+import pytest
+
+import workbench.learn.pretrain as pt
+import workbench.learn.train as tr
+from workbench.cli import main
+from workbench.fsio import read_json
+from workbench.pipeline import mean_sd
+from workbench.runs import RunFolder
+
+from test_bad_input import assert_one_error, error_lines, snapshot
+from test_policy import TINY as TINY_POLICY
+from test_pretrain import TINY as TINY_PRETRAIN
+
+
+@pytest.fixture
+def tiny_presets(monkeypatch):
+    """The quick presets shrunk to test_policy's and test_pretrain's tiny sizes (epochs included)."""
+    monkeypatch.setattr(tr, "PRESETS", {**tr.PRESETS, "quick": dataclasses.replace(tr.PRESETS["quick"],
+                                                                                   **TINY_POLICY, epochs=2)})
+    monkeypatch.setitem(pt.PRESETS, "quick", dataclasses.replace(pt.PRESETS["quick"], **TINY_PRETRAIN))
+
+
+def recorded_entities(rrd) -> set[str]:
+    """The entity paths an .rrd file holds (`rerun rrd print`, the CLI beside the interpreter)."""
+    from workbench.display import viewer_executable
+    exe = viewer_executable()
+    if exe is None:
+        pytest.skip("no rerun executable to read the recording")
+    printed = subprocess.run([str(exe), "rrd", "print", str(rrd)], capture_output=True, text=True, check=True).stdout
+    return set(re.findall(r" - (/\S+) - data columns", printed))
+
+
+def _interrupt_first_policy_after_epoch_1(monkeypatch) -> None:
+    real_save, saved = tr._save_checkpoint, []
+
+    def save_then_stop(*args, **kwargs):          # Ctrl-C right after the first policy's first epoch
+        real_save(*args, **kwargs)
+        saved.append(1)
+        if len(saved) == 1:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(tr, "_save_checkpoint", save_then_stop)
+
+
+def test_run_resumes_after_ctrl_c_writes_the_tables_and_skips_what_is_done(tiny_presets, tiny_dataset, tmp_path,
+                                                                           monkeypatch, capsys):
+    """One condition on the tiny dataset: Ctrl-C in training, the same command resumes it; the
+    results, the plots and one recording of every stage; a third run finds every stage done."""
+    out, rrd = tmp_path / "run", tmp_path / "run.rrd"
+    argv = ["run", "--task", "pick_cup", "--conditions", "none", "--trials", "2", "--max-steps", "30",
+            "--data", str(tiny_dataset), "--out", str(out)]
+    _interrupt_first_policy_after_epoch_1(monkeypatch)
+    assert main(argv + ["--rerun-save", str(rrd)]) == 130
+    lines = error_lines(capsys.readouterr().err)
+    assert lines == [f"workbench run: interrupted in train none s0; finished stages are kept in {out}: "
+                     "run the same command again to resume"], lines
+    marker = read_json(out / "run.json")
+    assert marker["verb"] == "run" and marker["state"] == "interrupted" and marker["task"] == "pick_cup"
+    assert read_json(out / "policy" / "none_s0" / "run.json")["state"] == "interrupted"
+    assert not (out / "results.json").exists()
+
+    assert main(argv + ["--rerun-save", str(rrd)]) == 0                 # the same command resumes
+    printed = capsys.readouterr().out
+    r = read_json(out / "results.json")
+    assert {s["stage"]: s["status"] for s in r["stages"]} == {"train none s0": "resumed", "eval none s0": "done"}
+    assert len(read_json(out / "policy" / "none_s0" / "curve.json")["epochs"]) == 2     # continued, not restarted
+    assert r["task"] == "pick_cup" and r["conditions"] == ["none"] and r["seeds"] == [0] and r["epochs"] == 2
+    assert r["trials"] == 2 and r["max_steps"] == 30 and r["eval_seeds"] == [1000, 1001]
+    assert r["data"] == {"path": str(tiny_dataset.resolve()), "episodes": 3, "collected": False}
+    (p,) = r["policies"]
+    assert (p["condition"], p["seed"], p["trials"], p["epochs"]) == ("none", 0, 2, 2)
+    assert p["train_s"] > 0 and p["eval_s"] > 0 and p["success_rate"] == p["successes"] / 2
+    assert r["success_pct"]["none"]["paper"] == {"mean": 61.7, "sd": 5.8} and r["success_pct"]["none"]["sd"] is None
+    assert r["probes"] == {}
+    md = (out / "results.md").read_text()
+    assert "## Table II" in md and "| None (random encoders) |" in md and "61.7 ± 5.8 | 40.4 |" in md
+    assert "Table I: vision only" in md and "Not run: it needs the conditions `vision` and `none`" in md
+    assert "Not run: it needs a pretraining condition" in md
+    assert (out / "plots" / "success.png").read_bytes()[:4] == b"\x89PNG"
+    assert "success none" in printed and f"wrote {out / 'results.json'}" in printed
+    paths = recorded_entities(rrd)              # one recording: the dataset, the losses, the rollouts, the tables
+    for expected in ("/dataset/camera/hand", "/dataset/sensors/tactile", "/dataset/phase", "/losses/policy/none_s0",
+                     "/rollouts/none_s0/camera/front", "/rollouts/none_s0/sensors/proximity",
+                     "/rollouts/none_s0/phase", "/results", "/plots/success"):
+        assert expected in paths, (expected, sorted(paths))
+    assert read_json(out / "run.json")["state"] == "complete"
+
+    t0 = time.perf_counter()                      # a third time: every stage is found done
+    assert main(argv) == 0
+    assert capsys.readouterr().out.count("done, skipped") == 2 and time.perf_counter() - t0 < 20
+    assert all(s["status"] == "skipped" for s in read_json(out / "results.json")["stages"])
+
+
+@pytest.mark.slow
+def test_run_end_to_end_collects_pretrains_probes_and_redoes_only_what_changed(tiny_presets, tmp_path,
+                                                                                monkeypatch, capsys):
+    """The whole pipeline: collection, PROPRA pretraining, two conditions, the probes with the
+    PROPRA rollouts as holdout; Ctrl-C in the first training resumes; other --trials redo only
+    the evaluations and what depends on them."""
+    out = tmp_path / "run"
+    argv = ["run", "--task", "pick_cup", "--conditions", "vision,propra", "--trials", "2", "--max-steps", "60",
+            "--episodes", "3", "--image-size", "16", "--out", str(out)]
+    _interrupt_first_policy_after_epoch_1(monkeypatch)
+    assert main(argv) == 130
+    assert "interrupted in train vision s0" in capsys.readouterr().err
+    assert main(argv) == 0
+    capsys.readouterr()
+    r = read_json(out / "results.json")
+    assert {s["stage"]: s["status"] for s in r["stages"]} == {
+        "collect 3 pick_cup episodes": "skipped", "pretrain propra s0": "skipped", "train vision s0": "resumed",
+        "eval vision s0": "done", "train propra s0": "done", "eval propra s0": "done", "analyze propra s0": "done"}
+    assert r["data"]["episodes"] == 3 and r["data"]["collected"] and len(list((out / "data").glob("episode_*"))) == 3
+    assert [(p["condition"], p["seed"]) for p in r["policies"]] == [("vision", 0), ("propra", 0)]
+    assert r["success_pct"]["propra"]["paper"] == {"mean": 81.7, "sd": 5.8}
+    assert set(r["probes"]["propra"]["ttc_r2"]) == {"proximity_embedding", "tactile_embedding", "raw_proximity",
+                                                   "untrained_encoder"}
+    holdout = r["probes"]["propra"]["holdout"]             # the PROPRA rollouts, if any reached contact
+    assert holdout["episodes"] == [2] if holdout else any("holdout probe skipped" in n for n in r["notes"])
+    assert read_json(out / "analyze" / "propra_s0.json")["pipeline"]["holdout"]["episodes"] == 2
+    md = (out / "results.md").read_text()
+    for heading in ("## Table II", "## Table III", "## Retrieval", "## Holdout", "## Policies"):
+        assert heading in md, heading
+    assert "| PROPRA |" in md and "81.7 ± 5.8" in md and "0.694 ± 0.002" in md
+    assert "Vision only: " in md                 # Table I needs `none` too; vision's rate is still given
+    for png in ("success.png", "probes.png"):
+        assert (out / "plots" / png).read_bytes()[:4] == b"\x89PNG"
+
+    assert main(argv[:-2] + ["--trials", "1", "--out", str(out)]) == 0     # only the evaluations again
+    status = {s["stage"]: s["status"] for s in read_json(out / "results.json")["stages"]}
+    assert [k for k, v in status.items() if v != "skipped"] == ["eval vision s0", "eval propra s0",
+                                                                "analyze propra s0"]
+    assert len(read_json(out / "rollouts" / "vision_s0" / "index.json")["episodes"]) == 1
+
+
+def test_mean_and_sample_sd_as_the_paper_reports_them():
+    mean, sd = mean_sd([5.0, 10.0, 20.0])             # the paper's PickCup vision only: 11.7 ± 7.6
+    assert round(mean, 1) == 11.7 and round(sd, 1) == 7.6
+    assert mean_sd([50.0]) == (50.0, None) and mean_sd([]) == (None, None)
+
+
+# --- bad input: one line, exit 2, nothing created ----------------------------------------------------
+
+def _rc(argv) -> int:
+    try:
+        return main([str(a) for a in argv])
+    except SystemExit as e:                         # refused by the parser
+        return e.code
+
+
+@pytest.mark.parametrize("extra, expected", [
+    (["--conditions", "vision,clip"], "argument --conditions: unknown condition 'clip'; expected a comma-separated "
+                                      "list of: vision, none, image, image-pair, propra"),
+    (["--seeds", "0"], "argument --seeds: expected an integer >= 1, got '0'"),
+    (["--trials", "0"], "argument --trials: expected an integer >= 1"),
+    (["--task", "pick_mug"], "pick_mug"),
+])
+def test_run_bad_arguments(tmp_path, capsys, extra, expected):
+    out = tmp_path / "out"
+    rc = _rc(["run", "--task", "pick_cup", "--out", out, *extra])
+    assert_one_error(rc, capsys.readouterr().err, "run", expected)
+    assert not out.exists()
+
+
+def test_run_refuses_data_of_another_task_and_flags_that_need_collection(tiny_dataset, tmp_path, capsys):
+    out = tmp_path / "out"
+    rc = _rc(["run", "--task", "pick_sponge", "--data", tiny_dataset, "--out", out])
+    assert_one_error(rc, capsys.readouterr().err, "run", f"--data {tiny_dataset} holds pick_cup episodes, not "
+                                                         "pick_sponge")
+    rc = _rc(["run", "--task", "pick_cup", "--data", tiny_dataset, "--episodes", "5", "--out", out])
+    assert_one_error(rc, capsys.readouterr().err, "run", "--episodes applies when `workbench run` collects")
+    rc = _rc(["run", "--task", "pick_cup", "--data", tmp_path / "nothing", "--out", out])
+    assert_one_error(rc, capsys.readouterr().err, "run", "--data: dataset folder", "does not exist")
+    assert not out.exists()
+
+
+def test_run_refuses_an_out_holding_another_tasks_run_or_another_verbs(tiny_policy, tiny_dataset, tmp_path, capsys):
+    other = tmp_path / "sponge"
+    with RunFolder(other, "run", resume=True, info={"task": "pick_sponge", "settings": {}}) as folder:
+        folder.finish()
+    before = snapshot(other)
+    rc = _rc(["run", "--task", "pick_cup", "--data", tiny_dataset, "--out", other])
+    assert_one_error(rc, capsys.readouterr().err, "run",
+                     f"--out {other} holds a `workbench run` of task pick_sponge, asked for --task pick_cup")
+    assert snapshot(other) == before
+    before = snapshot(tiny_policy)
+    rc = _rc(["run", "--task", "pick_cup", "--data", tiny_dataset, "--out", tiny_policy])
+    assert_one_error(rc, capsys.readouterr().err, "run", f"--out {tiny_policy} holds a train run, not a `workbench "
+                                                         "run`")
+    assert snapshot(tiny_policy) == before
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    rc = _rc(["run", "--task", "pick_cup", "--data", tiny_dataset, "--out", mine])
+    assert_one_error(rc, capsys.readouterr().err, "run", "holds no workbench run; choose another folder")
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+
+
+def test_run_refuses_other_settings_on_a_finished_run(tmp_path, tiny_dataset, capsys):
+    out = tmp_path / "run"
+    settings = {"preset": "quick", "data": str(tiny_dataset.resolve()), "episodes": None, "image_size": None,
+                "epochs": 10, "pretrain_epochs": {}}
+    with RunFolder(out, "run", resume=True, info={"task": "pick_cup", "settings": settings}) as folder:
+        folder.finish()
+    rc = _rc(["run", "--task", "pick_cup", "--data", tiny_dataset, "--epochs", "3", "--out", out])
+    assert_one_error(rc, capsys.readouterr().err, "run", f"--out {out} holds a run with epochs 10, asked for 3")
+
+
+# --- eval as a CI gate ------------------------------------------------------------------------------
+
+def test_eval_min_success_and_junit(tiny_policy, tmp_path, capsys):
+    xml = tmp_path / "ci" / "eval.xml"
+    args = ["eval", "--policy", str(tiny_policy), "--task", "pick_cup", "--trials", "2", "--max-steps", "20",
+            "--out", str(tmp_path / "e"), "--junit", str(xml)]
+    assert main(args + ["--min-success", "0.5"]) == 1          # an untrained policy: 0 of 2
+    err = error_lines(capsys.readouterr().err)
+    assert err == ["workbench eval: success rate 0.00 (0/2) below --min-success 0.50"], err
+    assert read_json(tmp_path / "e" / "eval.json")["trials"] == 2          # written before the verdict
+    suite = ET.parse(xml).getroot().find("testsuite")
+    assert suite.get("name") == "workbench eval pick_cup" and suite.get("tests") == "2" and suite.get("failures") == "2"
+    cases = suite.findall("testcase")
+    assert [c.get("name") for c in cases] == ["seed_1000", "seed_1001"] and all(c.get("classname") == "pick_cup"
+                                                                                 for c in cases)
+    failure = cases[0].find("failure")
+    assert failure is not None and failure.get("message").startswith("step limit 20 reached")
+    props = {p.get("name"): p.get("value") for p in cases[0].find("properties")}
+    assert props["seed"] == "1000" and props["steps"] == "20"
+    assert main(args + ["--min-success", "0"]) == 0            # a floor that holds: exit 0
+    assert error_lines(capsys.readouterr().err) == []
