@@ -1,0 +1,54 @@
+"""Rollouts as a regression test: a committed PickCup policy, rolled out headless on fixed seeds,
+must keep its success rate (README § Rollouts as a CI gate says how the checkpoint is made).
+
+    tests/data/pick_cup_policy/   config.json + policy_ema.safetensors + run.json of a `workbench train` run
+                                  regression.json: {"seeds": [first, last], "min_success": R,
+                                                    "max_steps": N (optional),
+                                                    "slow": {"seeds": [...], "min_success": R} (optional)}
+
+Each trial depends only on its seed (world, placement and diffusion noise), so on one machine the
+rate is the same every time; the floor sits a little below the rate measured when the checkpoint
+was made, to absorb floating-point differences between CPUs. Without the folder the tests skip.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from workbench.evaluate import EvalConfig, below_floor, evaluate
+
+CHECKPOINT = Path(__file__).parent / "data" / "pick_cup_policy"
+SPEC = CHECKPOINT / "regression.json"
+DEFAULT = {"seeds": [1000, 1007], "min_success": 0.5}         # until regression.json says otherwise
+
+pytestmark = pytest.mark.skipif(not (CHECKPOINT / "policy_ema.safetensors").is_file(),
+                                reason=f"no committed regression checkpoint in {CHECKPOINT} (README: Rollouts as a CI "
+                                       "gate, TODO(checkpoint))")
+
+
+def _spec() -> dict:
+    return {**DEFAULT, **json.loads(SPEC.read_text())} if SPEC.is_file() else dict(DEFAULT)
+
+
+def _roll_out(case: dict, tmp_path) -> dict:
+    first, last = case["seeds"]
+    cfg = EvalConfig(policy=CHECKPOINT, task="pick_cup", trials=last - first + 1, seed=first, workers=2,
+                     out=tmp_path, max_steps=case.get("max_steps"))     # eval.json into tmp, never into tests/data
+    return evaluate(cfg, progress=False)
+
+
+def _assert_floor(report: dict, floor: float) -> None:
+    failed = [f"seed {t['seed']}: {t['failure']}" for t in report["per_trial"] if not t["success"]]
+    assert below_floor(report, floor) is None, f"{below_floor(report, floor)}; failed trials: {'; '.join(failed)}"
+
+
+def test_committed_policy_keeps_its_success_rate_on_fixed_seeds(tmp_path):
+    case = _spec()
+    _assert_floor(_roll_out(case, tmp_path), case["min_success"])
+
+
+@pytest.mark.slow
+def test_committed_policy_over_20_trials(tmp_path):
+    case = {"seeds": [1000, 1019], "min_success": 0.7, **_spec().get("slow", {})}
+    _assert_floor(_roll_out(case, tmp_path), case["min_success"])
