@@ -626,7 +626,8 @@ def results_markdown(r: dict) -> str:
     seeds = r["seeds"]
     ev = r["eval_seeds"]
     lines = [f"# workbench run: {task}", "",
-             f"`{r['preset']}` preset, {len(seeds)} seed{'s' if len(seeds) > 1 else ''} ({', '.join(map(str, seeds))}), "
+             f"`{r['preset']}` preset, {len(seeds)} seed{'s' if len(seeds) > 1 else ''} "
+             f"({', '.join(map(str, seeds))}), "
              f"{r['trials']} rollouts per policy on unseen placements (seeds {ev[0]}..{ev[1]}, the same for every "
              f"policy), capped at {r['max_steps']} steps; data {r['data']['path']} ({r['data']['episodes']} "
              f"episodes); policies trained {r['epochs']} epochs.", "",
@@ -771,7 +772,8 @@ def plot_results(out: Path, r: dict) -> list[Path]:
         axes[0].set_title("time to contact (Table III)")
         axes[0].legend(fontsize=8)
         bars(axes[1], [names[m] for m in probes] + ["untrained"],
-             [probes[m]["retrieval_ratio"] for m in probes] + [next(iter(probes.values()))["retrieval_ratio_untrained"]],
+             [probes[m]["retrieval_ratio"] for m in probes]
+             + [next(iter(probes.values()))["retrieval_ratio_untrained"]],
              ylabel="Recall@1 / chance", chance=1.0)
         axes[1].set_title("cross-sensor retrieval")
         held = [m for m in probes if probes[m]["holdout"]]
