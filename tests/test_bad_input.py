@@ -515,7 +515,9 @@ def test_workers_die_with_a_killed_collection(tmp_path):
     DatasetWriter(out, {"task": "pick_cup"}).close()                 # the lock died with them
 
 
-def test_ctrl_c_with_workers_is_one_line_and_exits_130(tmp_path):
+@pytest.mark.parametrize("how", ["ctrl-c", "sigterm"])
+def test_ctrl_c_with_workers_is_one_line_and_exits_130(tmp_path, how):
+    """Ctrl-C in a terminal signals the whole group; a scheduler's SIGTERM (preemption) the verb."""
     out = tmp_path / "ds"
     proc = subprocess.Popen([sys.executable, "-m", "workbench", "collect", *SCRIPTED, "--episodes", "4",
                              "--workers", "2", "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -526,7 +528,10 @@ def test_ctrl_c_with_workers_is_one_line_and_exits_130(tmp_path):
         time.sleep(0.05)
     workers = _children(proc.pid)
     time.sleep(0.5)                                                  # both workers are recording
-    os.killpg(proc.pid, signal.SIGINT)                               # what Ctrl-C in a terminal does
+    if how == "ctrl-c":
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        os.kill(proc.pid, signal.SIGTERM)
     err = proc.communicate(timeout=30)[1].decode()
     assert proc.returncode == 130 and error_lines(err) == ["workbench collect: interrupted"], err
     assert not any(_alive(w) for w in workers) and not list(out.glob(".tmp-*"))

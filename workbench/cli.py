@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -365,8 +366,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Exit codes: 0 done; 1 a check failed; 2 bad input or a fault, named on one stderr line;
     130 interrupted (finished work kept). Every verb's errors meet here: a WorkbenchError or an
-    OSError (read-only, not a folder, full disk ...) is one line, never a traceback."""
+    OSError (read-only, not a folder, full disk ...) is one line, never a traceback. SIGTERM (a
+    cluster scheduler's preemption, `kill`) is handled as Ctrl-C, so a killed `train` keeps a
+    resumable checkpoint and its run folder says "interrupted"."""
     args = build_parser().parse_args(argv)
+    signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "info": _cmd_info,
                 "pretrain": _cmd_pretrain, "train": _cmd_train, "eval": _cmd_eval, "analyze": _cmd_analyze,
                 "run": _cmd_run, "bench": _cmd_bench}
@@ -382,6 +386,10 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"workbench {args.verb}: interrupted", file=sys.stderr)
         return 130
+
+
+def _terminate_as_interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 if __name__ == "__main__":

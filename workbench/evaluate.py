@@ -12,6 +12,7 @@ predicate and, for the report, the episode's contact onset from the tactile stre
 
 from __future__ import annotations
 
+import dataclasses
 import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -95,6 +96,9 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
             recorder.abort()
         raise
     result = loop.result()
+    # A trial succeeds when success has held for SUCCESS_HOLD_S, not when the predicate happens to
+    # hold at the last step (a cup knocked into the air at a --max-steps cap is not a success).
+    result = dataclasses.replace(result, success=loop.held >= loop.hold)
     onset = contact_onset(np.array(tactile), resting["tactile"])
     if logger is not None:
         for t, phase in enumerate(phase_labels(result.steps, onset)):

@@ -41,6 +41,7 @@ def init_worker(parent: int, initializer: Callable | None = None, initargs: tupl
     leave Ctrl-C to it, then run the caller's own initializer."""
     die_with_parent(parent)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)       # the parent's SIGTERM handler is not theirs
     if initializer is not None:
         initializer(*initargs)
 
