@@ -17,9 +17,14 @@ since the previous step (velocity) was measured to hurt: PickCup fell from 10/20
 successes, the policy leaning on "still stays still" (the copycat effect of proprioceptive
 history).
 
+Relative actions (the quick preset): the arm's targets a_{t+k} are predicted as offsets from the
+measured joints at t and added back at inference. Min/max normalisation then spans one chunk's
+motion rather than the workspace, so the network's relative error is millimetres, not the
+centimetre that left the absolute-target policy hovering short of the cup (PickCup 10/20 -> 19/20).
+
 All normalisers are buffers of the module, so the weights file alone rebuilds a usable policy:
 images uint8 -> ImageNet normalisation, q_t -> mean/std, sensor counts (relative to the
-episode's zero point) -> the encoder run's mean/std, actions <-> [-1, 1] by min/max.
+episode's zero point) -> the encoder run's mean/std, actions (or offsets) <-> [-1, 1] by min/max.
 """
 
 from __future__ import annotations
