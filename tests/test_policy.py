@@ -115,6 +115,7 @@ def test_policy_device_input_matches_training_input(tiny_policy, tiny_dataset):
             device._remember(obs)
             x = device._model_input(obs)
             assert np.allclose(x["state"][0].numpy(), data.state[t], atol=1e-6)
+            assert np.allclose(x["joints"][0].numpy(), data.joints[t], atol=1e-6)   # relative actions' reference
             if t >= 3:                   # from the 10th sample on, the zero point is the dataset's
                 for m in ("tactile", "proximity"):
                     assert np.allclose(x[m][0].numpy(), data.sensors[m][t], atol=1e-4), (m, t)
@@ -122,6 +123,27 @@ def test_policy_device_input_matches_training_input(tiny_policy, tiny_dataset):
                 assert np.abs(x["images"][cam][0].numpy().astype(int) - ep.images[cam][t].astype(int)).max() <= 1
     finally:
         world.close()
+
+
+def test_relative_actions_are_offsets_from_the_measured_joints_and_targets_stay_in_limits(tiny_policy):
+    """A relative policy's chunk is its denoised offsets plus the measured arm joints at t; the
+    device clips targets that land past a joint limit, as a robot driver would."""
+    from types import SimpleNamespace
+
+    from workbench.devices.policy import PolicyDevice
+
+    policy = load_policy(tiny_policy)
+    model = policy.model
+    assert model.cfg.relative_actions
+    obs = {"joints": torch.tensor([[0.1, -1.0, 1.5, -0.5, 0.2, 3.0, 0.0, 0.0]])}
+    ref = model.action_reference(obs)
+    assert ref.shape == (1, 1, 7) and torch.equal(ref[0, 0, :6], obs["joints"][0, :6]) and ref[0, 0, 6] == 0
+    limits = SimpleNamespace(lower=np.full(6, -3.1416), upper=np.full(6, 3.1416))
+    device = PolicyDevice(policy, seed=0, limits=limits)
+    device.queue.append(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 3.2, 0.05], np.float32))
+    device._remember = lambda obs: None
+    command = device.get_action(None)
+    assert command.joints[5] == 3.1416 and command.gripper == pytest.approx(0.05)
 
 
 def test_eval_reports_every_trial_and_workers_match_serial(tiny_policy, tmp_path, capsys):

@@ -34,10 +34,13 @@ from .base import Device
 class PolicyDevice(Device):
     name = "policy"
 
-    def __init__(self, policy, seed: int, action_steps: int | None = None, on_chunk=None):
+    def __init__(self, policy, seed: int, action_steps: int | None = None, on_chunk=None, limits=None):
         """`policy`: a `learn.train.TrainedPolicy`; `seed` seeds the diffusion noise of this
-        episode; `on_chunk(step, chunk)` sees every predicted [horizon, A] chunk (Rerun)."""
+        episode; `on_chunk(step, chunk)` sees every predicted [horizon, A] chunk (Rerun);
+        `limits`: the arm's joint limits (`.lower`, `.upper`) the targets are clipped to, as a
+        robot driver clips them (offsets added to measured joints can land just past a limit)."""
         self.policy, self.model = policy, policy.model
+        self.limits = limits
         self.cfg = policy.config
         self.action_steps = action_steps or self.cfg.action_steps
         if not 1 <= self.action_steps <= self.cfg.horizon:
@@ -90,4 +93,7 @@ class PolicyDevice(Device):
             if self.on_chunk is not None:
                 self.on_chunk(obs.step, chunk)
         a = self.queue.popleft()
-        return JointCommand(a[:6].astype(np.float64), min(max(float(a[6]), 0.0), GRIPPER_MAX))
+        joints = a[:6].astype(np.float64)
+        if self.limits is not None:
+            joints = np.clip(joints, self.limits.lower, self.limits.upper)
+        return JointCommand(joints, min(max(float(a[6]), 0.0), GRIPPER_MAX))
