@@ -38,6 +38,10 @@ def naming(path: Path) -> Iterator[None]:
         raise
 
 
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)                # the process's umask, read once at import
+
+
 def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
     """Call `write(tmp)` to produce the file at a temporary path, then rename it to `path`.
     An OSError names `path` (not the temporary file)."""
@@ -47,6 +51,7 @@ def atomic_write(path: Path, write: Callable[[Path], None]) -> None:
         write(tmp)
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
+            os.fchmod(f.fileno(), 0o666 & ~_UMASK)      # some writers (safetensors) create files 0600
         os.replace(tmp, path)
     except BaseException as e:
         tmp.unlink(missing_ok=True)
