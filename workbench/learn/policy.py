@@ -89,7 +89,7 @@ PRESETS = {
     "paper": PolicyConfig(),
     # Sized for a 2-core CPU (README lists every deviation).
     "quick": PolicyConfig(image_size=64, image_encoder="cnn", image_pool="keypoints", random_shift=4, hidden=128,
-                          heads=4, ff=256, layers=3, epochs=10, batch=64, lr=1e-3, betas=(0.9, 0.999),
+                          heads=4, ff=256, layers=3, epochs=7, batch=64, lr=1e-3, betas=(0.9, 0.999),
                           warmup_steps=200, noise_per_obs=2, relative_actions=True, sensor_preset="quick"),
 }
 
