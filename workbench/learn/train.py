@@ -115,8 +115,8 @@ class PolicyData:
                 hist[m].append(sensor_histories(ep, m, sensors.history, sensors.relative))
             offset += ep.length
         return cls({c: np.concatenate(v) for c, v in images.items()}, np.concatenate(state).astype(np.float32),
-                   np.concatenate(joints).astype(np.float32), {m: np.concatenate(v) for m, v in hist.items()}, np.concatenate(action).astype(np.float32),
-                   np.concatenate(chunks), np.concatenate(episode))
+                   np.concatenate(joints).astype(np.float32), {m: np.concatenate(v) for m, v in hist.items()},
+                   np.concatenate(action).astype(np.float32), np.concatenate(chunks), np.concatenate(episode))
 
     def batch(self, idx: np.ndarray, device: torch.device, shift: int = 0,
               generator: torch.Generator | None = None) -> tuple[dict, torch.Tensor]:
