@@ -22,7 +22,7 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from workbench.kinematics import DH_A, DH_ALPHA, DH_D  # noqa: E402  (the one copy of the DH table)
+from workbench.sim.kinematics import DH_A, DH_ALPHA, DH_D  # noqa: E402  (the one copy of the DH table)
 
 # --- UR5e (e-Series) -------------------------------------------------------------------
 ARM_JOINTS = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",

@@ -5,7 +5,7 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 import pytest  # noqa: E402
 
-from workbench.world import World, WorldConfig  # noqa: E402
+from workbench.sim.world import World, WorldConfig  # noqa: E402
 
 
 @pytest.fixture
@@ -19,7 +19,7 @@ def world():
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory):
     """Three scripted PickCup episodes with 16x16 images: real bags for the learning tests."""
-    from workbench.collect import CollectConfig, collect_scripted
+    from workbench.record.collect import CollectConfig, collect_scripted
 
     out = tmp_path_factory.mktemp("tiny") / "pick_cup"
     collect_scripted(CollectConfig(task="pick_cup", out=out, episodes=3, image_size=16))

@@ -22,13 +22,13 @@ import numpy as np
 import pytest
 
 import workbench.learn.pretrain as pt
-from workbench import fsio
+from workbench.utils import fsio
 from workbench.cli import main
 from workbench.data.bag import read_bag
 from workbench.data.dataset import DatasetWriter, load_dataset
-from workbench.errors import WorkbenchError
-from workbench.fsio import FolderLock, atomic_write_json, read_json
-from workbench.runs import RunFolder, require_run
+from workbench.utils.errors import WorkbenchError
+from workbench.utils.fsio import FolderLock, atomic_write_json, read_json
+from workbench.utils.runs import RunFolder, require_run
 
 from test_pretrain import TINY
 from test_policy import TINY as TINY_POLICY
@@ -137,7 +137,7 @@ def test_numeric_flags_are_checked_before_anything_is_created(tiny_dataset, tmp_
 def test_range_types_say_the_range():
     import argparse
 
-    from workbench.cliargs import float_range, int_range
+    from workbench.utils.cliargs import float_range, int_range
     assert int_range(1, 3)("3") == 3 and float_range(0.0, 1.0)("0.5") == 0.5
     for parse, text, expected in [(float_range(0.0, 1.0), "1.5", "a number in 0.0..1.0, got '1.5'"),
                                   (float_range(0.0), "nan", "a number >= 0.0, got 'nan'"),
@@ -607,7 +607,7 @@ def test_replay_without_a_viewer_says_to_save_instead(tiny_dataset):
 
 
 def test_the_viewer_is_found_beside_the_interpreter_not_on_path(monkeypatch):
-    from workbench.display import viewer_executable
+    from workbench.utils.display import viewer_executable
     monkeypatch.setenv("PATH", "/nonexistent")
     assert viewer_executable() == Path(sys.executable).parent / "rerun"
 

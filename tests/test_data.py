@@ -16,11 +16,11 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
 from workbench.cli import main
-from workbench.collect import CollectConfig, EpisodeRecorder, collect_scripted, make_world
+from workbench.record.collect import CollectConfig, EpisodeRecorder, collect_scripted, make_world
 from workbench.data.bag import TOPICS, BagWriter, read_bag
 from workbench.data.dataset import DatasetWriter, load_dataset
-from workbench.episode import EpisodeLoop
-from workbench.errors import WorkbenchError
+from workbench.record.episode import EpisodeLoop
+from workbench.utils.errors import WorkbenchError
 from workbench.tasks import load_task
 
 

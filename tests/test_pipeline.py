@@ -11,9 +11,9 @@ import pytest
 import workbench.learn.pretrain as pt
 import workbench.learn.train as tr
 from workbench.cli import main
-from workbench.fsio import read_json
-from workbench.pipeline import mean_sd
-from workbench.runs import RunFolder
+from workbench.utils.fsio import read_json
+from workbench.experiment.plan import mean_sd
+from workbench.utils.runs import RunFolder
 
 from test_bad_input import assert_one_error, error_lines, snapshot
 from test_policy import TINY as TINY_POLICY
@@ -30,7 +30,7 @@ def tiny_presets(monkeypatch):
 
 def recorded_entities(rrd) -> set[str]:
     """The entity paths an .rrd file holds (`rerun rrd print`, the CLI beside the interpreter)."""
-    from workbench.display import viewer_executable
+    from workbench.utils.display import viewer_executable
     exe = viewer_executable()
     if exe is None:
         pytest.skip("no rerun executable to read the recording")

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from workbench.cli import main
-from workbench.errors import WorkbenchError
+from workbench.utils.errors import WorkbenchError
 from workbench.learn.contrastive import BatchSampler, Objective, info_nce, propra_weights
 from workbench.learn.encoders import ResNet18GN, SensorEncoder, SensorEncoderConfig
 from workbench.learn.pretrain import load_encoders, pretrain

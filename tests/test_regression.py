@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from workbench.evaluate import EvalConfig, below_floor, evaluate
+from workbench.experiment.evaluate import EvalConfig, below_floor, evaluate
 
 CHECKPOINT = Path(__file__).parent / "data" / "pick_cup_policy"
 SPEC = CHECKPOINT / "regression.json"

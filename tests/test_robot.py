@@ -6,11 +6,11 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from workbench import kinematics as K
-from workbench.bullet import pb
-from workbench.errors import WorkbenchError
-from workbench.paths import DEFAULT_URDF, ROBOTS_DIR
-from workbench.robot import ARM_JOINTS, Robot
+from workbench.sim import kinematics as K
+from workbench.sim.bullet import pb
+from workbench.utils.errors import WorkbenchError
+from workbench.utils.paths import DEFAULT_URDF, ROBOTS_DIR
+from workbench.sim.robot import ARM_JOINTS, Robot
 
 
 def _generator():

@@ -11,7 +11,7 @@ from rosbags.rosbag2 import StoragePlugin, Writer
 from workbench.cli import main
 from workbench.data.bag import TOPICS, TYPESTORE, encode_image, read_bag
 from workbench.data.dataset import load_dataset
-from workbench.errors import WorkbenchError
+from workbench.utils.errors import WorkbenchError
 
 T = TYPESTORE.types
 START_NS = 1_797_264_720 * 10**9            # 2026-12-14 16:12:00 UTC, as the robot's clock logs it

@@ -3,11 +3,11 @@
 import numpy as np
 import pytest
 
-from workbench.bullet import pb
-from workbench.kinematics import matrix_to_quat
-from workbench.phases import APPROACH, CONTACT, PRE, contact_onset, phase_labels
-from workbench.sensors import ProximityConfig, ProximitySensor, SampleBuffer, TactileConfig, TactileSensor
-from workbench.world import GRIPPER_MAX, TwistCommand, World, WorldConfig
+from workbench.sim.bullet import pb
+from workbench.sim.kinematics import matrix_to_quat
+from workbench.sim.phases import APPROACH, CONTACT, PRE, contact_onset, phase_labels
+from workbench.sim.sensors import ProximityConfig, ProximitySensor, SampleBuffer, TactileConfig, TactileSensor
+from workbench.sim.world import GRIPPER_MAX, TwistCommand, World, WorldConfig
 
 
 def _quiet_world():

@@ -6,14 +6,14 @@ import re
 import numpy as np
 import pytest
 
-from workbench.bullet import pb
+from workbench.sim.bullet import pb
 from workbench.cli import main
 from workbench.devices.base import Device
-from workbench.episode import run_episode
-from workbench.errors import WorkbenchError
-from workbench.paths import TASKS_DIR
+from workbench.record.episode import run_episode
+from workbench.utils.errors import WorkbenchError
+from workbench.utils.paths import TASKS_DIR
 from workbench.tasks import load_task, load_task_file, task_names
-from workbench.world import GRIPPER_MAX, TwistCommand
+from workbench.sim.world import GRIPPER_MAX, TwistCommand
 
 TASKS = ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
 
@@ -128,7 +128,7 @@ def test_unplaceable_region_is_a_clear_error(world, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", TASKS)
 def test_expert_success_rate_over_50_seeds(name):
-    from workbench.bench import bench_experts
+    from workbench.experiment.bench import bench_experts
 
     (row,) = bench_experts(episodes=50, workers=2, tasks=[name])
     assert row["success_rate"] >= 0.9

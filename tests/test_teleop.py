@@ -7,14 +7,14 @@ import numpy as np
 import pygame
 import pytest
 
-from workbench import hud
+from workbench.teleop import hud
 from workbench.cli import collect_summary_line, main
-from workbench.collect import CollectConfig
+from workbench.record.collect import CollectConfig
 from workbench.data.dataset import load_dataset
 from workbench.devices.spacemouse import (RawState, SpaceMouseConfig, SpaceMouseDevice, axes_to_twist,
                                           parse_axis_map, parse_report)
-from workbench.errors import WorkbenchError
-from workbench.teleop import collect_teleop
+from workbench.utils.errors import WorkbenchError
+from workbench.teleop.session import collect_teleop
 
 
 def _key(key, down=True):
@@ -103,13 +103,13 @@ def test_esc_asks_once_and_a_save_is_confirmed_on_screen(tmp_path):
 
 def test_spacemouse_missing_is_refused_before_the_window_opens(tmp_path, monkeypatch, capsys):
     import workbench.devices.spacemouse as spacemouse
-    import workbench.teleop as teleop
+    import workbench.teleop.session as teleop
 
     def must_not_run(*args, **kwargs):
         raise AssertionError("opened before the device was checked")
 
     monkeypatch.setattr(spacemouse, "find_hidraw", lambda: None)
-    monkeypatch.setattr("workbench.display.missing_display", lambda sdl=True: None)   # as if a display were there
+    monkeypatch.setattr("workbench.utils.display.missing_display", lambda sdl=True: None)   # as if a display were there
     monkeypatch.setattr(teleop, "TeleopWindow", must_not_run)
     monkeypatch.setattr(teleop, "make_world", must_not_run)
     assert main(["collect", "--task", "pick_cup", "--device", "spacemouse", "--episodes", "1",

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from workbench.cameras import default_cameras
-from workbench.errors import WorkbenchError
-from workbench.world import GRIPPER_MAX, JointCommand, TwistCommand, World, WorldConfig
+from workbench.sim.cameras import default_cameras
+from workbench.utils.errors import WorkbenchError
+from workbench.sim.world import GRIPPER_MAX, JointCommand, TwistCommand, World, WorldConfig
 
 HOLD = TwistCommand(np.zeros(6), GRIPPER_MAX)
 

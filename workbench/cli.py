@@ -9,8 +9,8 @@ import signal
 import sys
 from pathlib import Path
 
-from .cliargs import Parser, fail, float_range, int_range, os_error_line, out_dir, out_file, seed_int
-from .errors import WorkbenchError
+from .utils.cliargs import Parser, fail, float_range, int_range, os_error_line, out_dir, out_file, seed_int
+from .utils.errors import WorkbenchError
 
 MAX_WORKERS = 64
 
@@ -38,8 +38,8 @@ def _cmd_tasks(args) -> int:
 
 
 def _cmd_collect(args) -> int:
-    from .collect import CollectConfig, collect_scripted
-    from .display import require_display, require_viewer
+    from .record.collect import CollectConfig, collect_scripted
+    from .utils.display import require_display, require_viewer
     from .tasks import load_task
 
     load_task(args.task)                      # unknown task: list the valid ones, exit 2
@@ -58,7 +58,7 @@ def _cmd_collect(args) -> int:
     if args.device == "scripted" and args.headless:
         summary = collect_scripted(cfg)
     else:
-        from .teleop import collect_teleop
+        from .teleop.session import collect_teleop
         summary = collect_teleop(cfg)
     print(collect_summary_line(summary))
     return 0
@@ -80,8 +80,8 @@ def collect_summary_line(summary: dict) -> str:
 
 
 def _cmd_replay(args) -> int:
-    from .display import require_viewer
-    from .replay import replay
+    from .utils.display import require_viewer
+    from .data.replay import replay
 
     if args.rerun_save is None:
         require_viewer()
@@ -90,7 +90,7 @@ def _cmd_replay(args) -> int:
 
 
 def _cmd_info(args) -> int:
-    from .info import dataset_info, episode_rows, format_info
+    from .data.info import dataset_info, episode_rows, format_info
 
     info = dataset_info(Path(args.dir))
     if args.json:
@@ -103,7 +103,7 @@ def _cmd_info(args) -> int:
 
 
 def _cmd_pretrain(args) -> int:
-    from .display import require_viewer
+    from .utils.display import require_viewer
     from .learn.pretrain import pretrain
 
     if args.rerun:
@@ -129,7 +129,7 @@ def _cmd_pretrain(args) -> int:
 
 
 def _cmd_train(args) -> int:
-    from .display import require_viewer
+    from .utils.display import require_viewer
     from .learn.train import TrainingInterrupted, train
 
     if args.no_encoders and args.encoders:
@@ -155,8 +155,8 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_eval(args) -> int:
-    from .display import require_viewer
-    from .evaluate import EvalConfig, below_floor, evaluate, write_junit
+    from .utils.display import require_viewer
+    from .experiment.evaluate import EvalConfig, below_floor, evaluate, write_junit
 
     if args.rerun:
         require_viewer()
@@ -192,7 +192,7 @@ def _cmd_analyze(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from .bench import bench_experts, bench_policy, bench_pretrain, bench_sim
+    from .experiment.bench import bench_experts, bench_policy, bench_pretrain, bench_sim
 
     results = []
     if args.what in ("sim", "all"):
@@ -219,8 +219,8 @@ def _cmd_bench(args) -> int:
 
 
 def _cmd_run(args) -> int:
-    from .display import require_viewer
-    from .pipeline import RunConfig, RunInterrupted, run_pipeline, summary_lines
+    from .utils.display import require_viewer
+    from .experiment.plan import RunConfig, RunInterrupted, run_pipeline, summary_lines
 
     if args.rerun:
         require_viewer()
@@ -246,7 +246,7 @@ def _add_rerun_flags(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .cameras import SIZE_RANGE
+    from .sim.cameras import SIZE_RANGE
 
     parser = Parser(
         prog="workbench",
@@ -327,7 +327,7 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--data", required=True, help="demonstration dataset folder")
     ana.add_argument("--holdout", help="recordings of policy execution, probed without refitting")
     ana.add_argument("--out", type=out_file, required=True, help="JSON file to write")
-    from .pipeline import ORDER, parse_conditions
+    from .experiment.plan import ORDER, parse_conditions
     run = sub.add_parser("run", help="collect, pretrain, train and evaluate every condition for a task; the "
                                      "paper's tables (resumable)")
     run.add_argument("--task", required=True, help="task name (see `workbench tasks`)")

@@ -1,1 +1,3 @@
-"""Episode bags (rosbag2/MCAP) and dataset folders: writing, reading, caching."""
+"""Episodes on disk: bags (rosbag2/MCAP), dataset folders and their cache, `info`, `replay` and the
+Rerun layout episodes are shown in. Imports `sim` and `utils`.
+"""

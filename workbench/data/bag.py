@@ -28,8 +28,8 @@ from PIL import Image
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 from rosbags.typesys import Stores, get_typestore
 
-from ..errors import WorkbenchError
-from ..fsio import naming
+from ..utils.errors import WorkbenchError
+from ..utils.fsio import naming
 
 TYPESTORE = get_typestore(Stores.ROS2_HUMBLE)
 T = TYPESTORE.types

@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import WorkbenchError
-from ..fsio import FolderLock, atomic_write, atomic_write_json, read_json
-from ..phases import contact_onset, phase_labels
-from ..runs import MARKER as RUN_MARKER
+from ..utils.errors import WorkbenchError
+from ..utils.fsio import FolderLock, atomic_write, atomic_write_json, read_json
+from ..sim.phases import contact_onset, phase_labels
+from ..utils.runs import MARKER as RUN_MARKER
 from .bag import CAMERA_TOPICS, EpisodeData, bag_storage, rate_hz, read_bag
 
 INDEX = "index.json"

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import abc
 
-from ..world import Command, Observation
+from ..sim.world import Command, Observation
 
 
 class Device(abc.ABC):

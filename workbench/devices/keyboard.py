@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..world import GRIPPER_MAX, TwistCommand
+from ..sim.world import GRIPPER_MAX, TwistCommand
 from .base import Device
 
 # key name -> (twist component, sign) ; gripper keys handled separately

@@ -26,8 +26,8 @@ import torch
 from ..data.bag import decode_image, encode_image
 from ..data.dataset import resize_images
 from ..learn.samples import ZERO_POINT_SAMPLES
-from ..sensors import SampleBuffer
-from ..world import GRIPPER_MAX, JointCommand, Observation
+from ..sim.sensors import SampleBuffer
+from ..sim.world import GRIPPER_MAX, JointCommand, Observation
 from .base import Device
 
 

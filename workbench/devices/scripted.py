@@ -13,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..kinematics import matrix_to_rotvec, rotvec_to_matrix
-from ..world import GRIPPER_MAX, Observation, TwistCommand
+from ..sim.kinematics import matrix_to_rotvec, rotvec_to_matrix
+from ..sim.world import GRIPPER_MAX, Observation, TwistCommand
 from .base import Device
 
 # TCP orientation pointing down with the fingers closing along world y (the home orientation).

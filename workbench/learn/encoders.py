@@ -135,7 +135,7 @@ class ResNet18GN(nn.Module):
         `read_resnet18_weights`, or the tensors it read from `source`). BatchNorm affine parameters initialise
         the GroupNorm ones; running statistics and the classifier are ignored. Returns the number
         of tensors loaded."""
-        from ..errors import WorkbenchError
+        from ..utils.errors import WorkbenchError
         if not isinstance(weights, dict):
             weights, source = read_resnet18_weights(weights), source or str(weights)
         own = self.state_dict()
@@ -152,8 +152,8 @@ def read_resnet18_weights(path) -> dict[str, torch.Tensor]:
     anything else is one WorkbenchError line (not torch's advice to unpickle)."""
     from pathlib import Path
 
-    from ..errors import WorkbenchError
-    from ..fsio import read_safetensors
+    from ..utils.errors import WorkbenchError
+    from ..utils.fsio import read_safetensors
     path = Path(path)
     if not path.is_file():
         raise WorkbenchError(f"--image-weights {path}: file not found")

@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 import torch
 from .. import __version__
-from ..config import from_dict
+from ..utils.config import from_dict
 from ..data.dataset import Episode, load_dataset
-from ..errors import WorkbenchError
-from ..fsio import atomic_save_safetensors, atomic_savefig, atomic_write_json, read_json, read_safetensors
-from ..runs import RunFolder, require_run
+from ..utils.errors import WorkbenchError
+from ..utils.fsio import atomic_save_safetensors, atomic_savefig, atomic_write_json, read_json, read_safetensors
+from ..utils.runs import RunFolder, require_run
 from .contrastive import BatchSampler, Objective, propra_weights
 from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig, read_resnet18_weights
 from .samples import MODALITIES, Normalizer, Samples, build_samples, sensor_histories, split_episodes
@@ -210,7 +210,7 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
             run.finish()
             return {"method": method, "epochs": 0, "best_epoch": 0, "best_val_loss": None, "interrupted": False,
                     "checkpoint": True, "out": str(out)}
-        from ..rerun_log import training_recording
+        from ..data.rerun_log import training_recording
         logger = training_recording(rerun, rerun_save, "workbench-pretrain")
         curve = [{"epoch": 0, "train_loss": None, "val_loss": validate(), "temperature": float(objective.tau.detach())}]
         summary = {"method": method, "initial_val_loss": curve[0]["val_loss"],

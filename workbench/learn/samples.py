@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..data.dataset import Dataset, Episode
-from ..errors import WorkbenchError
+from ..utils.errors import WorkbenchError
 
 MODALITIES = ("tactile", "proximity")
 ZERO_POINT_SAMPLES = 10      # 0.1 s at 100 Hz; every episode starts with the fingers far from anything

@@ -35,9 +35,9 @@ import torch
 
 from .. import __version__
 from ..data.dataset import Dataset, load_dataset
-from ..errors import WorkbenchError
-from ..fsio import atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, read_json, read_safetensors
-from ..runs import RunFolder, require_run
+from ..utils.errors import WorkbenchError
+from ..utils.fsio import atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, read_json, read_safetensors
+from ..utils.runs import RunFolder, require_run
 from .encoders import SensorEncoderConfig
 from .policy import (PRESETS, EMA, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,
                      random_shift)
@@ -250,7 +250,7 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
         "device": str(dev), "parameters": sum(p.numel() for p in model.parameters()),
     }
     autocast = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
-    from ..rerun_log import training_recording
+    from ..data.rerun_log import training_recording
     logger = training_recording(rerun, rerun_save, "workbench-train")
     from tqdm import tqdm
     bar = tqdm(total=total_steps, initial=start_epoch * steps_per_epoch, desc=f"train {obs}", unit="step",

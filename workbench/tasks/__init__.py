@@ -1,12 +1,14 @@
-"""The task registry: every `tasks/<name>.toml` is a task; its `kind` picks the class."""
+"""The task registry: every `tasks/<name>.toml` is a task; its `kind` picks the class. Tasks
+import `devices` (their scripted experts), `sim` and `utils`.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from ..config import load_toml
-from ..errors import WorkbenchError
-from ..paths import TASKS_DIR
+from ..utils.config import load_toml
+from ..utils.errors import WorkbenchError
+from ..utils.paths import TASKS_DIR
 from .base import Task
 from .move_pen import MovePenTask
 from .open_lid import OpenLidTask

@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..devices.scripted import Grip, Move, Wait, grasp_yaw
-from ..world import GRIPPER_MAX
+from ..sim.world import GRIPPER_MAX
 from .base import ExpertTiming, Region, Task, quat_yaw
 from . import objects
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from ..world import Part, World
+from ..sim.world import Part, World
 from .base import yaw_quat
 
 

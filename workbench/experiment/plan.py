@@ -54,9 +54,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from .errors import WorkbenchError
-from .fsio import atomic_savefig, atomic_write_json, atomic_write_text, read_json
-from .runs import RunFolder, read_marker
+from ..utils.errors import WorkbenchError
+from ..utils.fsio import atomic_savefig, atomic_write_json, atomic_write_text, read_json
+from ..utils.runs import RunFolder, read_marker
 
 ORDER = ("vision", "none", "image", "image-pair", "propra")      # the paper's order, tables and plots
 
@@ -242,10 +242,10 @@ class Pipeline:
     """Plans the stages of one `workbench run` from what --out already holds, then runs them."""
 
     def __init__(self, cfg: RunConfig):
-        from .learn import pretrain as pt
-        from .learn import train as tr
-        from .tasks import load_task
-        from .world import WorldConfig
+        from ..learn import pretrain as pt
+        from ..learn import train as tr
+        from ..tasks import load_task
+        from ..sim.world import WorldConfig
 
         self.cfg = cfg
         self.task = load_task(cfg.task)                         # unknown task: lists the valid ones
@@ -293,8 +293,8 @@ class Pipeline:
                                      "finished stages would not match: choose another --out (or the same settings)")
 
     def _check_data(self) -> int:
-        from .data.dataset import load_dataset
-        from .learn.pretrain import dataset_task
+        from ..data.dataset import load_dataset
+        from ..learn.pretrain import dataset_task
         try:
             ds = load_dataset(self.cfg.data, images=False, announce=False)
         except WorkbenchError as e:
@@ -399,13 +399,13 @@ class Pipeline:
     # --- what each stage does ---
 
     def _collect(self, stage: Stage) -> None:
-        from .collect import CollectConfig, collect_scripted
+        from ..record.collect import CollectConfig, collect_scripted
         collect_scripted(CollectConfig(task=self.cfg.task, out=self.layout.data, episodes=self.episodes,
                                        image_size=self.image_size, workers=self.cfg.workers))
 
     def _pretrain(self, method: str, seed: int):
         def execute(stage: Stage) -> None:
-            from .learn.pretrain import pretrain
+            from ..learn.pretrain import pretrain
             s = pretrain(self.layout.data, method, self.layout.pretrain(method, seed), preset=self.cfg.preset,
                          seed=seed, progress=self.cfg.progress, overrides=self.pretrain_overrides,
                          overwrite=stage.status == "redo")
@@ -415,7 +415,7 @@ class Pipeline:
 
     def _train(self, condition: str, seed: int):
         def execute(stage: Stage) -> None:
-            from .learn.train import train
+            from ..learn.train import train
             cond = CONDITIONS[condition]
             encoders = self.layout.pretrain(cond.method, seed) if cond.method else None
             train(self.layout.data, self.layout.policy(condition, seed), encoders, obs=cond.obs,
@@ -436,7 +436,7 @@ class Pipeline:
 
     def _analyze(self, method: str, seed: int, holdout: Path):
         def execute(stage: Stage) -> None:
-            from .learn.probes import analyze
+            from ..learn.probes import analyze
             spec = self._holdout_spec(holdout)
             use = holdout if spec["in_contact"] else None       # the probe needs rollouts that reached contact
             try:
@@ -832,7 +832,7 @@ class RunRecording:
         import rerun as rr
         import rerun.blueprint as rrb
 
-        from .rerun_log import episode_views, spawn_viewer
+        from ..data.rerun_log import episode_views, spawn_viewer
         self.rr, self.pipe = rr, pipe
         self.rec = rr.RecordingStream("workbench-run")
         tabs = [episode_views(prefix="dataset", name="dataset"),
@@ -850,9 +850,9 @@ class RunRecording:
             spawn_viewer(self.rec, default_blueprint=layout)
 
     def _episodes(self, root: Path, prefix: str) -> None:
-        from .data.bag import read_bag
-        from .data.dataset import Episode, find_bags
-        from .rerun_log import RerunLogger, log_recorded_episode
+        from ..data.bag import read_bag
+        from ..data.dataset import Episode, find_bags
+        from ..data.rerun_log import RerunLogger, log_recorded_episode
         logger = RerunLogger(rec=self.rec, prefix=prefix, jpeg_quality=self.JPEG_QUALITY)
         for k, bag in enumerate(find_bags(root)):
             d = read_bag(bag, images=True)          # not through the dataset cache: no native-size copy on disk

@@ -14,18 +14,18 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .cameras import default_cameras
-from .data.bag import BagWriter
-from .data.dataset import DatasetWriter
+from .. import __version__
+from ..sim.cameras import default_cameras
+from ..data.bag import BagWriter
+from ..data.dataset import DatasetWriter
 from .episode import EpisodeLoop, EpisodeResult
-from .errors import WorkbenchError
-from .phases import contact_onset
-from .rerun_log import RerunLogger, log_live_step
-from .robot import ARM_JOINTS, FINGER_JOINTS
-from .tasks import Task, load_task
-from .workers import worker_pool
-from .world import World, WorldConfig
+from ..utils.errors import WorkbenchError
+from ..sim.phases import contact_onset
+from ..data.rerun_log import RerunLogger, log_live_step
+from ..sim.robot import ARM_JOINTS, FINGER_JOINTS
+from ..tasks import Task, load_task
+from ..utils.workers import worker_pool
+from ..sim.world import World, WorldConfig
 
 
 @dataclass

@@ -13,7 +13,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from .phases import CONTACT_THRESHOLD_AD, PHASE_NAMES
+from ..sim.phases import CONTACT_THRESHOLD_AD, PHASE_NAMES
 
 STATE_NAMES = ["x", "y", "z", "rx", "ry", "rz", "finger_left", "finger_right"]
 
@@ -44,7 +44,7 @@ def blueprint(policy: bool = False) -> rrb.Blueprint:
 def spawn_viewer(rec: rr.RecordingStream, **kwargs) -> None:
     """Stream `rec` to a viewer: connect to a running one, or spawn the viewer of this
     interpreter's environment; a WorkbenchError where none can start."""
-    from .display import require_viewer
+    from ..utils.display import require_viewer
     exe = require_viewer()
     rr.spawn(executable_path=str(exe) if exe else None, recording=rec, **kwargs)
 

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from .bullet import pb
 
-from .errors import WorkbenchError
+from ..utils.errors import WorkbenchError
 from .kinematics import matrix_to_rotvec, quat_to_matrix
 
 ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",

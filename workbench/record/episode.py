@@ -16,9 +16,9 @@ from typing import Callable
 
 import numpy as np
 
-from .devices.base import Device
-from .tasks import Task
-from .world import Observation, World
+from ..devices.base import Device
+from ..tasks import Task
+from ..sim.world import Observation, World
 
 StepCallback = Callable[[Observation, np.ndarray], None]
 

@@ -20,15 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
-from .collect import EpisodeRecorder, make_world
-from .data.dataset import DatasetWriter
-from .episode import EpisodeLoop
-from .errors import WorkbenchError
-from .fsio import atomic_write_bytes, atomic_write_json
-from .phases import contact_onset, phase_labels
-from .tasks import load_task
-from .workers import worker_pool
-from .world import WorldConfig
+from ..record.collect import EpisodeRecorder, make_world
+from ..data.dataset import DatasetWriter
+from ..record.episode import EpisodeLoop
+from ..utils.errors import WorkbenchError
+from ..utils.fsio import atomic_write_bytes, atomic_write_json
+from ..sim.phases import contact_onset, phase_labels
+from ..tasks import load_task
+from ..utils.workers import worker_pool
+from ..sim.world import WorldConfig
 
 SUCCESS_HOLD_S = 1.0
 
@@ -70,9 +70,9 @@ def trial_seeds(cfg: EvalConfig, train_seeds: set[int]) -> list[int]:
 def run_trial(world, task, policy, seed: int, action_steps: int | None = None, max_steps: int | None = None,
               record: Path | None = None, logger=None, index: int = 0) -> tuple[dict, dict | None]:
     """One rollout; returns its report row and, when recorded, the bag's /episode record."""
-    from .devices.policy import PolicyDevice
+    from ..devices.policy import PolicyDevice
 
-    from .rerun_log import log_live_step
+    from ..data.rerun_log import log_live_step
 
     started = time.perf_counter()
     on_chunk = _chunk_logger(logger, index, world) if logger is not None else None
@@ -133,7 +133,7 @@ def _rr():
 def _chunk_logger(logger, index: int, world):
     """Each predicted chunk: its joint targets as a tensor and the TCP path they trace (the robot's
     kinematic model, no simulator state)."""
-    from .kinematics import tool_pose
+    from ..sim.kinematics import tool_pose
     rr = _rr()
     tool = world.robot.tool_from_flange
 
@@ -154,7 +154,7 @@ _worker: dict = {}
 def _init_worker(run: str, task: str, image_size: int) -> None:
     import torch
 
-    from .learn.train import load_policy
+    from ..learn.train import load_policy
     torch.set_num_threads(1)
     _worker.update(policy=load_policy(Path(run)), task=load_task(task), world=make_world(image_size))
 
@@ -169,7 +169,7 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     """Roll the policy out `cfg.trials` times; writes and returns the eval.json report."""
     from tqdm import tqdm
 
-    from .learn.train import load_policy
+    from ..learn.train import load_policy
     policy = load_policy(cfg.policy)
     trained_on = policy.meta["task"]
     if trained_on != cfg.task:
@@ -188,7 +188,7 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     logger = None
     if cfg.rerun or cfg.rerun_save:
-        from .rerun_log import RerunLogger
+        from ..data.rerun_log import RerunLogger
         logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save, app_id="workbench-eval", policy_views=True)
     rows: list[dict] = []
     bar = tqdm(total=len(seeds), desc=f"eval {cfg.task}", unit="trial", disable=not progress, dynamic_ncols=True)

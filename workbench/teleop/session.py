@@ -19,16 +19,16 @@ from typing import Callable
 
 import numpy as np
 
-from .collect import CollectConfig, EpisodeRecorder, make_world
-from .data.dataset import DatasetWriter
-from .devices.keyboard import KEY_HELP, KeyboardDevice
-from .devices.spacemouse import SpaceMouseDevice
-from .episode import EpisodeLoop
-from .errors import WorkbenchError
+from ..record.collect import CollectConfig, EpisodeRecorder, make_world
+from ..data.dataset import DatasetWriter
+from ..devices.keyboard import KEY_HELP, KeyboardDevice
+from ..devices.spacemouse import SpaceMouseDevice
+from ..record.episode import EpisodeLoop
+from ..utils.errors import WorkbenchError
 from .hud import AMBER, GREEN, READY, RECORDING, RED, REVIEW, SIZE, Element, Frame, Status, draw, make_fonts
-from .rerun_log import RerunLogger
-from .tasks import load_task
-from .world import TABLE_TOP, World
+from ..data.rerun_log import RerunLogger
+from ..tasks import load_task
+from ..sim.world import TABLE_TOP, World
 
 SESSION_HELP = [
     ("space", "start / stop recording"),

@@ -23,9 +23,9 @@ import numpy as np
 from .bullet import pb
 
 from .cameras import Camera, CameraConfig, default_cameras
-from .errors import WorkbenchError
+from ..utils.errors import WorkbenchError
 from .kinematics import rotvec_to_matrix, solve_ik, tool_pose
-from .paths import DEFAULT_URDF
+from ..utils.paths import DEFAULT_URDF
 from .robot import Robot
 from .sensors import SampleBuffer, SensorModality, default_sensors
 

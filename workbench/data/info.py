@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .data.bag import TOPICS, bag_overview, bag_storage
-from .data.dataset import episode_layout, find_bags, load_dataset
+from .bag import TOPICS, bag_overview, bag_storage
+from .dataset import episode_layout, find_bags, load_dataset
 
 WALL_CLOCK_NS = 10**17       # log times above this (1973) are wall-clock, below simulation time
 

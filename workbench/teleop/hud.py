@@ -24,9 +24,9 @@ from typing import NamedTuple
 import numpy as np
 import pygame
 
-from .phases import CONTACT_THRESHOLD_AD
-from .sensors import AD_MAX
-from .world import GRIPPER_MAX
+from ..sim.phases import CONTACT_THRESHOLD_AD
+from ..sim.sensors import AD_MAX
+from ..sim.world import GRIPPER_MAX
 
 READY, RECORDING, REVIEW = "READY", "RECORDING", "REVIEW"
 

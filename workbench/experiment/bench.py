@@ -9,8 +9,8 @@ import time
 
 import numpy as np
 
-from .cameras import default_cameras
-from .world import GRIPPER_MAX, TwistCommand, World, WorldConfig
+from ..sim.cameras import default_cameras
+from ..sim.world import GRIPPER_MAX, TwistCommand, World, WorldConfig
 
 
 def _bench_scene(world: World, rng: np.random.Generator) -> None:
@@ -55,9 +55,9 @@ def bench_sim(steps: int = 300, seed: int = 0) -> list[dict]:
 def _expert_stats(args: tuple[str, list[int]]) -> list[dict]:
     """Run the expert on some seeds of one task; per episode: success, length, contact onset,
     and how much the sensors move in the approach interval (the 60 steps before contact)."""
-    from .episode import run_episode
-    from .phases import APPROACH_STEPS, contact_onset
-    from .tasks import load_task
+    from ..record.episode import run_episode
+    from ..sim.phases import APPROACH_STEPS, contact_onset
+    from ..tasks import load_task
 
     name, seeds = args
     task = load_task(name)
@@ -84,8 +84,8 @@ def _expert_stats(args: tuple[str, list[int]]) -> list[dict]:
 
 def bench_experts(episodes: int = 50, workers: int = 2, tasks: list[str] | None = None) -> list[dict]:
     """Scripted-expert success rate and episode statistics per task (both cores by default)."""
-    from .tasks import task_names
-    from .workers import worker_pool
+    from ..tasks import task_names
+    from ..utils.workers import worker_pool
 
     names = tasks or task_names()
     jobs = [(n, list(range(k, episodes, workers))) for n in names for k in range(workers)]
@@ -116,9 +116,9 @@ def _pretrain_throughput(args: tuple[str, str, int, int]) -> dict:
 
     import torch
 
-    from .learn.contrastive import BatchSampler, Objective, propra_weights
-    from .learn.pretrain import PRESETS, Batcher, build_models, train_step
-    from .learn.samples import Normalizer, Samples
+    from ..learn.contrastive import BatchSampler, Objective, propra_weights
+    from ..learn.pretrain import PRESETS, Batcher, build_models, train_step
+    from ..learn.samples import Normalizer, Samples
 
     preset, method, steps, seed = args
     torch.set_num_threads(2)
@@ -165,7 +165,7 @@ def bench_pretrain(steps: int = 5) -> list[dict]:
     import multiprocessing as mp
     import os
 
-    from .workers import init_worker
+    from ..utils.workers import init_worker
 
     jobs = [("quick", "propra", steps, 0), ("paper", "propra", max(2, steps // 2), 0), ("quick", "image", 2, 0)]
     ctx = mp.get_context("spawn")
@@ -181,8 +181,8 @@ def _policy_figures(args: tuple[str, int, int]) -> list[dict]:
     encoding + 8 DDIM steps) on one core, and training samples/s on the machine's threads."""
     import torch
 
-    from .learn.policy import PRESETS, DiffusionPolicy, PolicyShapes
-    from .learn.pretrain import PRESETS as PRETRAIN
+    from ..learn.policy import PRESETS, DiffusionPolicy, PolicyShapes
+    from ..learn.pretrain import PRESETS as PRETRAIN
 
     preset, predictions, train_steps = args
     cfg = PRESETS[preset]
