@@ -30,6 +30,7 @@ def tiny_dataset(tmp_path_factory):
 def tiny_policy(tiny_dataset, tmp_path_factory):
     """A tiny vision+sensors policy trained 2 epochs on the tiny dataset (sizes: test_policy.TINY)."""
     from test_policy import TINY
+
     from workbench.learn.train import train
 
     out = tmp_path_factory.mktemp("policy") / "run"

@@ -9,8 +9,8 @@ write) run `main()` in-process. New verbs add their rows to the tables below.
 import dataclasses
 import errno
 import json
-import re
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -20,18 +20,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_policy import TINY as TINY_POLICY
+from test_pretrain import TINY
 
 import workbench.learn.pretrain as pt
-from workbench.utils import fsio
 from workbench.cli import main
 from workbench.data.bag import read_bag
 from workbench.data.dataset import DatasetWriter, load_dataset
+from workbench.utils import fsio
 from workbench.utils.errors import WorkbenchError
 from workbench.utils.fsio import FolderLock, atomic_write_json, read_json
 from workbench.utils.runs import RunFolder, require_run
-
-from test_pretrain import TINY
-from test_policy import TINY as TINY_POLICY
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPTED = ["--task", "pick_cup", "--device", "scripted", "--headless", "--image-size", "16"]

@@ -16,12 +16,12 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import Stores, get_typestore
 
 from workbench.cli import main
-from workbench.record.collect import CollectConfig, EpisodeRecorder, collect_scripted, make_world
 from workbench.data.bag import TOPICS, BagWriter, read_bag
 from workbench.data.dataset import DatasetWriter, load_dataset
+from workbench.record.collect import CollectConfig, EpisodeRecorder, collect_scripted, make_world
 from workbench.record.episode import EpisodeLoop
-from workbench.utils.errors import WorkbenchError
 from workbench.tasks import load_task
+from workbench.utils.errors import WorkbenchError
 
 
 @pytest.fixture(scope="module")
@@ -137,7 +137,7 @@ def test_killed_collection_keeps_every_saved_bag_whole(tmp_path):
 
 def _bag_without(tmp_path, drop: str = "", channels: int = 6, wrong_type: bool = False) -> Path:
     """A small hand-made bag: 3 steps, optionally missing a topic, with odd channel counts or types."""
-    from workbench.data.bag import T, TYPESTORE, _layout
+    from workbench.data.bag import TYPESTORE, T, _layout
     path = tmp_path / "episode_0000"
     w = BagWriter(path, ["j"] * 8, 30, "jpeg")
     for t in range(3):

@@ -5,10 +5,10 @@ import numpy as np
 import pygame
 import pytest
 
-from workbench.teleop import hud
 from workbench.record.collect import make_world
+from workbench.teleop import hud
 from workbench.teleop.hud import AMBER, BLUE, GREEN, RED, REVIEW, SATURATED, Frame, Status
-from workbench.teleop.session import LoopRate, key_arrows
+from workbench.teleop.window import LoopRate, key_arrows
 
 TACTILE_REST = np.array([312.0, 296.0, 325.0])
 PROXIMITY_REST = np.array([206.0, 190.0, 214.0, 181.0, 199.0, 226.0])

@@ -7,17 +7,16 @@ import time
 import xml.etree.ElementTree as ET
 
 import pytest
+from test_bad_input import assert_one_error, error_lines, snapshot
+from test_policy import TINY as TINY_POLICY
+from test_pretrain import TINY as TINY_PRETRAIN
 
 import workbench.learn.pretrain as pt
 import workbench.learn.train as tr
 from workbench.cli import main
+from workbench.experiment.results import mean_sd
 from workbench.utils.fsio import read_json
-from workbench.experiment.plan import mean_sd
 from workbench.utils.runs import RunFolder
-
-from test_bad_input import assert_one_error, error_lines, snapshot
-from test_policy import TINY as TINY_POLICY
-from test_pretrain import TINY as TINY_PRETRAIN
 
 
 @pytest.fixture

@@ -8,9 +8,9 @@ import torch
 from safetensors.torch import load_file
 
 from workbench.cli import main
-from workbench.utils.errors import WorkbenchError
 from workbench.learn.policy import PRESETS, DecoderBlock, DiffusionPolicy, PolicyShapes, schedulers
 from workbench.learn.train import PolicyData, load_policy, train
+from workbench.utils.errors import WorkbenchError
 
 # A policy small enough to train in seconds on three 16 px episodes.
 TINY = {"image_size": 16, "hidden": 32, "heads": 2, "ff": 64, "layers": 1, "warmup_steps": 5, "batch": 128,
@@ -94,11 +94,11 @@ def test_a_resumed_run_ends_where_an_uninterrupted_one_does(tiny_dataset, tmp_pa
 def test_policy_device_input_matches_training_input(tiny_policy, tiny_dataset):
     """Replaying a recorded episode's observations, the device builds the q_t, sensor histories
     and images that training built for the same steps (zero point, codec and resize included)."""
-    from workbench.record.collect import make_world
     from workbench.data.dataset import load_dataset
     from workbench.devices.policy import PolicyDevice
-    from workbench.tasks import load_task
+    from workbench.record.collect import make_world
     from workbench.record.episode import EpisodeLoop
+    from workbench.tasks import load_task
 
     policy = load_policy(tiny_policy)
     ds = load_dataset(tiny_dataset, image_size=16)

@@ -7,12 +7,12 @@ import pytest
 import torch
 
 from workbench.cli import main
-from workbench.utils.errors import WorkbenchError
 from workbench.learn.contrastive import BatchSampler, Objective, info_nce, propra_weights
 from workbench.learn.encoders import ResNet18GN, SensorEncoder, SensorEncoderConfig
 from workbench.learn.pretrain import load_encoders, pretrain
 from workbench.learn.probes import Ridge, cv_r2, r2
 from workbench.learn.samples import anchor_vector, split_episodes
+from workbench.utils.errors import WorkbenchError
 
 TINY = {"epochs": 2, "image_epochs": 1, "batch": 32, "d_model": 16, "layers": 1, "heads": 2, "ff": 32,
         "embed": 32, "image_size": 16, "val_fraction": 0.34}

@@ -8,9 +8,9 @@ import pytest
 
 from workbench.sim import kinematics as K
 from workbench.sim.bullet import pb
+from workbench.sim.robot import ARM_JOINTS, Robot
 from workbench.utils.errors import WorkbenchError
 from workbench.utils.paths import DEFAULT_URDF, ROBOTS_DIR
-from workbench.sim.robot import ARM_JOINTS, Robot
 
 
 def _generator():

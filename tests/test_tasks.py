@@ -6,14 +6,14 @@ import re
 import numpy as np
 import pytest
 
-from workbench.sim.bullet import pb
 from workbench.cli import main
 from workbench.devices.base import Device
 from workbench.record.episode import run_episode
+from workbench.sim.bullet import pb
+from workbench.sim.world import GRIPPER_MAX, TwistCommand
+from workbench.tasks import load_task, load_task_file, task_names
 from workbench.utils.errors import WorkbenchError
 from workbench.utils.paths import TASKS_DIR
-from workbench.tasks import load_task, load_task_file, task_names
-from workbench.sim.world import GRIPPER_MAX, TwistCommand
 
 TASKS = ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
 

@@ -7,14 +7,14 @@ import numpy as np
 import pygame
 import pytest
 
-from workbench.teleop import hud
 from workbench.cli import collect_summary_line, main
-from workbench.record.collect import CollectConfig
 from workbench.data.dataset import load_dataset
-from workbench.devices.spacemouse import (RawState, SpaceMouseConfig, SpaceMouseDevice, axes_to_twist,
-                                          parse_axis_map, parse_report)
-from workbench.utils.errors import WorkbenchError
+from workbench.devices.spacemouse import (RawState, SpaceMouseConfig, SpaceMouseDevice, axes_to_twist, parse_axis_map,
+                                          parse_report)
+from workbench.record.collect import CollectConfig
+from workbench.teleop import hud
 from workbench.teleop.session import collect_teleop
+from workbench.utils.errors import WorkbenchError
 
 
 def _key(key, down=True):

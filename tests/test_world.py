@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from workbench.sim.cameras import default_cameras
-from workbench.utils.errors import WorkbenchError
 from workbench.sim.world import GRIPPER_MAX, JointCommand, TwistCommand, World, WorldConfig
+from workbench.utils.errors import WorkbenchError
 
 HOLD = TwistCommand(np.zeros(6), GRIPPER_MAX)
 

@@ -39,8 +39,8 @@ def _cmd_tasks(args) -> int:
 
 def _cmd_collect(args) -> int:
     from .record.collect import CollectConfig, collect_scripted
-    from .utils.display import require_display, require_viewer
     from .tasks import load_task
+    from .utils.display import require_display, require_viewer
 
     load_task(args.task)                      # unknown task: list the valid ones, exit 2
     if args.headless and args.device != "scripted":
@@ -80,8 +80,8 @@ def collect_summary_line(summary: dict) -> str:
 
 
 def _cmd_replay(args) -> int:
-    from .utils.display import require_viewer
     from .data.replay import replay
+    from .utils.display import require_viewer
 
     if args.rerun_save is None:
         require_viewer()
@@ -103,8 +103,8 @@ def _cmd_info(args) -> int:
 
 
 def _cmd_pretrain(args) -> int:
-    from .utils.display import require_viewer
     from .learn.pretrain import pretrain
+    from .utils.display import require_viewer
 
     if args.rerun:
         require_viewer()
@@ -129,8 +129,8 @@ def _cmd_pretrain(args) -> int:
 
 
 def _cmd_train(args) -> int:
-    from .utils.display import require_viewer
     from .learn.train import TrainingInterrupted, train
+    from .utils.display import require_viewer
 
     if args.no_encoders and args.encoders:
         raise WorkbenchError("--encoders and --no-encoders exclude each other")
@@ -155,8 +155,8 @@ def _cmd_train(args) -> int:
 
 
 def _cmd_eval(args) -> int:
-    from .utils.display import require_viewer
     from .experiment.evaluate import EvalConfig, below_floor, evaluate, write_junit
+    from .utils.display import require_viewer
 
     if args.rerun:
         require_viewer()
@@ -219,8 +219,10 @@ def _cmd_bench(args) -> int:
 
 
 def _cmd_run(args) -> int:
+    from .experiment.config import RunConfig, RunInterrupted
+    from .experiment.results import summary_lines
+    from .experiment.run import run_experiment
     from .utils.display import require_viewer
-    from .experiment.plan import RunConfig, RunInterrupted, run_pipeline, summary_lines
 
     if args.rerun:
         require_viewer()
@@ -229,7 +231,7 @@ def _cmd_run(args) -> int:
                     image_size=args.image_size, epochs=args.epochs, pretrain_epochs=args.pretrain_epochs,
                     max_steps=args.max_steps, workers=args.workers, rerun=args.rerun, rerun_save=args.rerun_save)
     try:
-        results = run_pipeline(cfg)
+        results = run_experiment(cfg)
     except RunInterrupted as e:
         print(f"workbench run: interrupted in {e.stage}; finished stages are kept in {args.out}: "
               "run the same command again to resume", file=sys.stderr)
@@ -327,7 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--data", required=True, help="demonstration dataset folder")
     ana.add_argument("--holdout", help="recordings of policy execution, probed without refitting")
     ana.add_argument("--out", type=out_file, required=True, help="JSON file to write")
-    from .experiment.plan import ORDER, parse_conditions
+    from .experiment.config import ORDER, parse_conditions
     run = sub.add_parser("run", help="collect, pretrain, train and evaluate every condition for a task; the "
                                      "paper's tables (resumable)")
     run.add_argument("--task", required=True, help="task name (see `workbench tasks`)")

@@ -28,9 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..sim.phases import contact_onset, phase_labels
 from ..utils.errors import WorkbenchError
 from ..utils.fsio import FolderLock, atomic_write, atomic_write_json, read_json
-from ..sim.phases import contact_onset, phase_labels
 from ..utils.runs import MARKER as RUN_MARKER
 from .bag import CAMERA_TOPICS, EpisodeData, bag_storage, rate_hz, read_bag
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .dataset import find_bags, load_dataset
 from ..utils.errors import WorkbenchError
+from .dataset import find_bags, load_dataset
 from .rerun_log import RerunLogger, log_recorded_episode
 
 

@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..utils.errors import WorkbenchError
 from ..sim.world import GRIPPER_MAX, TwistCommand
+from ..utils.errors import WorkbenchError
 from .base import Device
 
 VENDOR_3DCONNEXION = 0x256F

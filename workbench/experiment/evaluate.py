@@ -20,15 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ..record.collect import EpisodeRecorder, make_world
 from ..data.dataset import DatasetWriter
+from ..record.collect import EpisodeRecorder, make_world
 from ..record.episode import EpisodeLoop
+from ..sim.phases import contact_onset, phase_labels
+from ..sim.world import WorldConfig
+from ..tasks import load_task
 from ..utils.errors import WorkbenchError
 from ..utils.fsio import atomic_write_bytes, atomic_write_json
-from ..sim.phases import contact_onset, phase_labels
-from ..tasks import load_task
 from ..utils.workers import worker_pool
-from ..sim.world import WorldConfig
 
 SUCCESS_HOLD_S = 1.0
 
@@ -70,9 +70,8 @@ def trial_seeds(cfg: EvalConfig, train_seeds: set[int]) -> list[int]:
 def run_trial(world, task, policy, seed: int, action_steps: int | None = None, max_steps: int | None = None,
               record: Path | None = None, logger=None, index: int = 0) -> tuple[dict, dict | None]:
     """One rollout; returns its report row and, when recorded, the bag's /episode record."""
-    from ..devices.policy import PolicyDevice
-
     from ..data.rerun_log import log_live_step
+    from ..devices.policy import PolicyDevice
 
     started = time.perf_counter()
     on_chunk = _chunk_logger(logger, index, world) if logger is not None else None

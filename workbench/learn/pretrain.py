@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
 from .. import __version__
-from ..utils.config import from_dict
 from ..data.dataset import Episode, load_dataset
+from ..utils.config import from_dict
 from ..utils.errors import WorkbenchError
 from ..utils.fsio import atomic_save_safetensors, atomic_savefig, atomic_write_json, read_json, read_safetensors
 from ..utils.runs import RunFolder, require_run

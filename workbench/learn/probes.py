@@ -23,9 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from ..data.dataset import Dataset, load_dataset
+from ..sim.phases import APPROACH_STEPS, CONTACT
 from ..utils.errors import WorkbenchError
 from ..utils.fsio import atomic_write_json
-from ..sim.phases import APPROACH_STEPS, CONTACT
 from .pretrain import CHANNELS, Encoders, dataset_task, load_encoders
 
 RIDGE_ALPHA = 1.0

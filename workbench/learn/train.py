@@ -36,12 +36,14 @@ import torch
 from .. import __version__
 from ..data.dataset import Dataset, load_dataset
 from ..utils.errors import WorkbenchError
-from ..utils.fsio import atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, read_json, read_safetensors
+from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, read_json,
+                          read_safetensors)
 from ..utils.runs import RunFolder, require_run
 from .encoders import SensorEncoderConfig
-from .policy import (PRESETS, EMA, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,
+from .policy import (EMA, PRESETS, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,
                      random_shift)
-from .pretrain import CHANNELS, PRESETS as PRETRAIN_PRESETS, build_models, dataset_task, load_encoders
+from .pretrain import CHANNELS, build_models, dataset_task, load_encoders
+from .pretrain import PRESETS as PRETRAIN_PRESETS
 from .samples import MODALITIES, sensor_histories
 
 RAW, EMA_WEIGHTS, STATE, CONFIG = "policy.safetensors", "policy_ema.safetensors", "train_state.pt", "config.json"

@@ -15,17 +15,17 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..sim.cameras import default_cameras
 from ..data.bag import BagWriter
 from ..data.dataset import DatasetWriter
-from .episode import EpisodeLoop, EpisodeResult
-from ..utils.errors import WorkbenchError
-from ..sim.phases import contact_onset
 from ..data.rerun_log import RerunLogger, log_live_step
+from ..sim.cameras import default_cameras
+from ..sim.phases import contact_onset
 from ..sim.robot import ARM_JOINTS, FINGER_JOINTS
-from ..tasks import Task, load_task
-from ..utils.workers import worker_pool
 from ..sim.world import World, WorldConfig
+from ..tasks import Task, load_task
+from ..utils.errors import WorkbenchError
+from ..utils.workers import worker_pool
+from .episode import EpisodeLoop, EpisodeResult
 
 
 @dataclass

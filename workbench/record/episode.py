@@ -17,8 +17,8 @@ from typing import Callable
 import numpy as np
 
 from ..devices.base import Device
-from ..tasks import Task
 from ..sim.world import Observation, World
+from ..tasks import Task
 
 StepCallback = Callable[[Observation, np.ndarray], None]
 

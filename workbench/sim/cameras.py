@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from .bullet import pb
 
 SIZE_RANGE = (8, 2048)          # pixels, per side: what TinyRenderer and the bags handle

@@ -11,9 +11,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from .bullet import pb
 
 from ..utils.errors import WorkbenchError
+from .bullet import pb
 from .kinematics import matrix_to_rotvec, quat_to_matrix
 
 ARM_JOINTS = ("shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint",

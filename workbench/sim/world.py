@@ -20,12 +20,12 @@ from pathlib import Path
 from typing import Callable, Sequence, Union
 
 import numpy as np
-from .bullet import pb
 
-from .cameras import Camera, CameraConfig, default_cameras
 from ..utils.errors import WorkbenchError
-from .kinematics import rotvec_to_matrix, solve_ik, tool_pose
 from ..utils.paths import DEFAULT_URDF
+from .bullet import pb
+from .cameras import Camera, CameraConfig, default_cameras
+from .kinematics import rotvec_to_matrix, solve_ik, tool_pose
 from .robot import Robot
 from .sensors import SampleBuffer, SensorModality, default_sensors
 

@@ -14,10 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..utils.config import from_dict
 from ..devices.scripted import ScriptedExpert
-from ..utils.errors import WorkbenchError
 from ..sim.world import World
+from ..utils.config import from_dict
+from ..utils.errors import WorkbenchError
 
 # Keep-out disc around the robot base (m, world frame): objects never start there.
 ROBOT_KEEPOUT = 0.20

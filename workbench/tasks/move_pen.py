@@ -8,8 +8,8 @@ import numpy as np
 
 from ..devices.scripted import Grip, Move, Wait, grasp_yaw
 from ..sim.world import GRIPPER_MAX
-from .base import ExpertTiming, Region, Task, quat_yaw
 from . import objects
+from .base import ExpertTiming, Region, Task, quat_yaw
 
 
 @dataclass

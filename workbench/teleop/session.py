@@ -1,4 +1,4 @@
-"""The operator's window (pygame) and the teleop collection session.
+"""The teleop collection session: takes recorded at the operator's window until the folder is full.
 
     READY ──space / right button──► RECORDING ──space, or success held 1 s──► REVIEW
       ▲                                 │                                       │
@@ -6,130 +6,170 @@
       └──────────────────────────────────────── backspace / left: discard ◄─────┘
 
 In READY the scene waits at t = 0 (nothing moves, nothing is recorded), so every saved episode
-starts at its reset. Esc quits; while a take is unsaved it asks once first. What the window
-shows is drawn by `hud.draw` from a `Frame` (the world now) and a `Status` (the session).
+starts at its reset. Esc quits; while a take is unsaved it asks once first. Each frame reads the
+operator's input as action names (`read_actions`), applies them to the take (`Session.apply`),
+steps the world while recording, and draws the window (`window.TeleopWindow`).
 """
 
 from __future__ import annotations
 
 import os
 import time
-from collections import deque
+from dataclasses import dataclass, field
 from typing import Callable
 
-import numpy as np
-
-from ..record.collect import CollectConfig, EpisodeRecorder, make_world
 from ..data.dataset import DatasetWriter
-from ..devices.keyboard import KEY_HELP, KeyboardDevice
-from ..devices.spacemouse import SpaceMouseDevice
-from ..record.episode import EpisodeLoop
-from ..utils.errors import WorkbenchError
-from .hud import AMBER, GREEN, READY, RECORDING, RED, REVIEW, SIZE, Element, Frame, Status, draw, make_fonts
 from ..data.rerun_log import RerunLogger
-from ..tasks import load_task
-from ..sim.world import TABLE_TOP, World
+from ..devices.keyboard import KeyboardDevice
+from ..devices.spacemouse import SpaceMouseDevice
+from ..record.collect import CollectConfig, EpisodeRecorder, make_world
+from ..record.episode import EpisodeLoop
+from ..tasks import Task, load_task
+from ..utils.errors import WorkbenchError
+from .hud import AMBER, GREEN, READY, RECORDING, RED, REVIEW, Status
+from .window import SPACEMOUSE_HELP, LoopRate, TeleopWindow, world_frame
 
-SESSION_HELP = [
-    ("space", "start / stop recording"),
-    ("enter", "save the episode (after stopping)"),
-    ("backspace", "discard the episode"),
-    ("m", "mark / unmark success (after stopping)"),
-    ("r", "reset: discard and start a new scene"),
-    ("+ / -", "speed up / down"),
-    ("h", "show / hide this help"),
-    ("esc", "quit (asks once while a take is unsaved)"),
-]
-SPACEMOUSE_HELP = [
-    ("SpaceMouse cap", "translate / rotate the TCP"),
-    ("left button", "toggle gripper; in review: discard"),
-    ("right button", "start / stop recording; in review: save"),
-]
-KEY_AXES = (("W", "S"), ("A", "D"), ("Q", "E"))     # keys moving the TCP along +x / -x, +y / -y, +z / -z
 NOTICE_S = 2.0                                      # how long "saved episode_0007" stays on screen
 
-
-class LoopRate:
-    """Frames per second and real-time factor (simulated seconds per wall second) over the last
-    30 frames. On a busy machine the loop falls behind 30 Hz and motion slows; this says so."""
-
-    def __init__(self, control_hz: int, frames: int = 30):
-        self.control_hz = control_hz
-        self.samples: deque[tuple[float, int]] = deque(maxlen=frames)
-
-    def tick(self, now: float, sim_steps: int) -> None:
-        """`sim_steps`: control steps simulated in the session so far."""
-        self.samples.append((now, sim_steps))
-
-    def _span(self) -> tuple[float, int] | None:
-        if len(self.samples) < 2 or self.samples[-1][0] <= self.samples[0][0]:
-            return None
-        return self.samples[-1][0] - self.samples[0][0], self.samples[-1][1] - self.samples[0][1]
-
-    @property
-    def fps(self) -> float | None:
-        span = self._span()
-        return None if span is None else (len(self.samples) - 1) / span[0]
-
-    @property
-    def realtime_factor(self) -> float | None:
-        """None while nothing is simulated (READY waits at t = 0)."""
-        span = self._span()
-        return None if span is None or span[1] == 0 else span[1] / span[0] / self.control_hz
-
-
-def key_arrows(world: World, camera) -> list[tuple[str, str, tuple[float, float] | None]]:
-    """Which way each motion key pair moves the TCP in a camera's image: the image direction of
-    the world axis at the TCP; None for an axis mostly along the line of sight (it moves toward or
-    away from the camera; in the hand view that is Q / E)."""
-    p = world.tcp_pose()[:3, 3]
-    forward = -np.asarray(camera.view_matrix(world)).reshape(4, 4).T[2, :3]   # OpenGL cameras look along -z
-    uv = camera.project(world, np.vstack([p, p + 0.02 * np.eye(3)]))
-    out = []
-    for axis, (plus, minus) in enumerate(KEY_AXES):
-        d = uv[axis + 1] - uv[0]
-        along_sight = abs(forward[axis]) > 0.8 or np.linalg.norm(d) < 1e-6
-        out.append((plus, minus, None if along_sight else tuple(d / np.linalg.norm(d))))
-    return out
-
-
-def world_frame(world: World, loop: EpisodeLoop, rate: LoopRate) -> Frame:
-    pose = world.tcp_pose()
-    axis = pose[:3, 1][:2]
-    rest = {s.name: s.resting() for s in world.sensors}
-    return Frame(
-        images=loop.obs.images, arrows={name: key_arrows(world, cam) for name, cam in world.cameras.items()},
-        tactile=world.sensor_history("tactile", 1)[0], tactile_rest=rest["tactile"],
-        proximity=world.sensor_history("proximity", 1)[0], proximity_rest=rest["proximity"],
-        gripper_cmd=world.gripper_cmd, opening=float(loop.obs.state[6] + loop.obs.state[7]),
-        tcp=pose[:3, 3], finger_axis=tuple(axis / max(np.linalg.norm(axis), 1e-9)),
-        height=float(pose[2, 3] - TABLE_TOP), contacts=world.finger_contacts(), objects=world.objects_from_above(),
-        time_left_s=(loop.limit - loop.t) / world.config.control_hz, fps=rate.fps,
-        realtime_factor=rate.realtime_factor)
-
-
-class TeleopWindow:
-    def __init__(self, device_help: list[tuple[str, str]]):
-        import pygame
-        self.pg = pygame
-        pygame.display.init()           # not pygame.init(): no audio device is needed
-        self.fonts = make_fonts()
-        self.help_rows = [("", "teleop bindings")] + KEY_HELP + device_help + [("", "")] + SESSION_HELP
-        self.screen = pygame.display.set_mode(SIZE)
-        pygame.display.set_caption("workbench teleop")
-        self.show_help = False
-
-    def draw(self, frame: Frame, status: Status) -> list[Element]:
-        elements = draw(self.screen, self.fonts, frame, status, self.help_rows if self.show_help else None)
-        self.pg.display.flip()
-        return elements
-
-    def close(self) -> None:
-        self.pg.display.quit()
-        self.pg.quit()
-
-
 FrameHook = Callable[[int], None]
+
+
+def read_actions(pg, keyboard: KeyboardDevice, spacemouse: SpaceMouseDevice | None, status: Status) -> list[str]:
+    """This frame's input as action names: the keys that are not motion keys (those the keyboard
+    device keeps as held), window close as "escape", and SpaceMouse button presses as the key they
+    stand for in the session's state."""
+    actions = []
+    for event in pg.event.get():
+        if event.type == pg.QUIT:
+            actions.append("escape")
+        elif event.type == pg.KEYDOWN:
+            name = pg.key.name(event.key)
+            if name != "escape":
+                status.confirm_quit = False           # any other key answers "go on"
+            if not keyboard.key_down(name):
+                actions.append(name)
+        elif event.type == pg.KEYUP:
+            keyboard.key_up(pg.key.name(event.key))
+    if spacemouse is not None:
+        spacemouse.poll()
+        for press in spacemouse.pop_presses():
+            status.confirm_quit = False
+            if status.state == RECORDING:
+                actions.append("space" if press == "right" else "gripper")
+            elif status.state == REVIEW:
+                actions.append("return" if press == "right" else "backspace")
+            elif press == "right":
+                actions.append("space")
+    return actions
+
+
+@dataclass
+class Take:
+    """One scene (a seed's placement) and what the operator has done in it."""
+    seed: int
+    loop: EpisodeLoop
+    status: Status
+    recorder: EpisodeRecorder | None = None
+    done: bool = False                    # the scene ends after this frame
+    thrown_away_as: str = "aborted"       # what an unsaved take counts as when the scene ends
+    pending: list[str] = field(default_factory=list)   # actions raised by the loop itself
+
+
+class Session:
+    """The session's state across takes: the dataset, the devices, the counts of takes not saved,
+    the notice on screen. `apply` is the state machine drawn in this module's docstring."""
+
+    def __init__(self, cfg: CollectConfig, task: Task, world, window: TeleopWindow, ds: DatasetWriter,
+                 logger: RerunLogger | None, keyboard: KeyboardDevice, spacemouse: SpaceMouseDevice | None):
+        self.cfg, self.task, self.world, self.window, self.ds, self.logger = cfg, task, world, window, ds, logger
+        self.keyboard, self.spacemouse = keyboard, spacemouse
+        self.device = spacemouse or keyboard
+        self.watch = cfg.device == "scripted"          # the expert acts; the window only shows it
+        self.counts = {"saved": 0, "discarded": 0, "failures": 0, "aborted": 0}
+        self.quit_requested = False
+        self.notice, self.notice_until = None, 0.0
+
+    def announce(self, text: str, color) -> None:
+        self.notice, self.notice_until = (text, color), time.monotonic() + NOTICE_S
+
+    def new_take(self) -> Take:
+        seed = self.ds.next_seed
+        loop = EpisodeLoop(self.world, self.task, seed, None if self.watch else self.device,
+                           stop_after_success_s=None if self.watch else 1.0)
+        status = Status(self.task.title, self.ds.count + 1, self.cfg.episodes, speed=self.keyboard.speed_scale,
+                        spacemouse=self.spacemouse is not None)
+        take = Take(seed, loop, status)
+        if self.watch:
+            self._start_recording(take)
+        return take
+
+    def _start_recording(self, take: Take) -> None:
+        take.recorder = EpisodeRecorder(self.world, self.ds.tmp_path(take.seed), self.cfg.image_format, self.logger,
+                                        self.ds.count)
+        take.status.state = RECORDING
+
+    def apply(self, take: Take, key: str) -> None:
+        """One action name (a key, or what a button or the loop stands for) in the take's state."""
+        status, loop = take.status, take.loop
+        if key == "escape":
+            if status.state != READY and not status.confirm_quit:
+                status.confirm_quit = True            # a take would be lost: ask once
+            else:
+                self.quit_requested = take.done = True
+        elif key in ("h", "f1"):
+            self.window.show_help = not self.window.show_help
+        elif key in ("+", "=", "[+]"):
+            self.keyboard.change_speed(+1)
+        elif key in ("-", "[-]"):
+            self.keyboard.change_speed(-1)
+        elif key == "r":
+            take.thrown_away_as = "discarded"
+            self.announce("discarded, new scene" if take.recorder is not None else "new scene", AMBER)
+            take.done = True
+        elif key == "gripper" and self.spacemouse is not None:
+            self.spacemouse.toggle_gripper()
+        elif key == "space" and status.state == READY:
+            self._start_recording(take)
+        elif key == "space" and status.state == RECORDING:
+            status.state = REVIEW
+        elif key == "m" and status.state == REVIEW:
+            status.marked = not (status.detected if status.marked is None else status.marked)
+        elif key in ("return", "enter") and status.state == REVIEW:
+            success = status.detected if status.marked is None else status.marked
+            record = take.recorder.finish(self.task, loop.result(), self.device.name, success=success)
+            self.announce(f"saved {self.ds.add(take.recorder.path, record)}", GREEN)
+            take.recorder = None
+            self.counts["saved"] += 1
+            take.done = True
+        elif key == "backspace" and status.state in (RECORDING, REVIEW):
+            expert_failed = self.watch and loop.finished and not loop.result().success
+            take.thrown_away_as = "failures" if expert_failed else "discarded"
+            self.announce("expert failed: not saved" if expert_failed else "discarded",
+                          RED if expert_failed else AMBER)
+            take.done = True
+
+    def advance(self, take: Take) -> bool:
+        """One control step of a take being recorded; False when nothing was simulated."""
+        status, loop = take.status, take.loop
+        if status.state != RECORDING or take.done:
+            return False
+        take.recorder(*loop.step())
+        status.step = loop.t
+        status.detected = self.task.success(self.world)
+        if loop.finished:
+            status.state = REVIEW
+            status.message = "success held 1 s" if loop.result().success else "time limit"
+            if self.watch:                 # the expert's episodes save themselves if they succeed
+                take.pending.append("return" if loop.result().success else "backspace")
+        return True
+
+    def end_take(self, take: Take) -> None:
+        """The scene is over: an unsaved take is thrown away and counted; the next scene is a new placement."""
+        if take.recorder is not None:
+            take.recorder.abort()
+            self.ds.discard(take.recorder.path)
+            self.counts[take.thrown_away_as] += 1
+        self.ds.skip_seed(take.seed)
 
 
 def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameHook | None = None,
@@ -149,7 +189,6 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
     spacemouse = SpaceMouseDevice(spacemouse_reader) if cfg.device == "spacemouse" else None
     if spacemouse is not None:
         spacemouse.connect()                  # no device, no window: refuse before opening anything
-    watch = cfg.device == "scripted"           # the expert acts; the window only shows it
     device = spacemouse or keyboard
     world = make_world(cfg.image_size)
     try:
@@ -161,121 +200,34 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
                              "--device scripted --headless") from None
     pg = window.pg
     ds = logger = None
-    counts = {"saved": 0, "discarded": 0, "failures": 0, "aborted": 0}
-    notice, notice_until = None, 0.0
-
-    def announce(text: str, color) -> None:
-        nonlocal notice, notice_until
-        notice, notice_until = (text, color), time.monotonic() + NOTICE_S
-
     try:
         ds = DatasetWriter(cfg.out, cfg.settings())
         start = ds.count
         logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
+        session = Session(cfg, task, world, window, ds, logger, keyboard, spacemouse)
         clock = pg.time.Clock()
         rate = LoopRate(world.config.control_hz)
-        frame, sim_steps, quit_requested = 0, 0, False
-        while ds.count < cfg.episodes and not quit_requested:
-            seed = ds.next_seed
-            loop = EpisodeLoop(world, task, seed, None if watch else device,
-                               stop_after_success_s=None if watch else 1.0)
-            status = Status(task.title, ds.count + 1, cfg.episodes, speed=keyboard.speed_scale,
-                            spacemouse=spacemouse is not None)
-            recorder = None
-            episode_done = False
-            thrown_away_as = "aborted"            # what an unsaved take counts as when this scene ends
-            pending: list[str] = []               # session actions raised by the loop itself
-            if watch:
-                recorder = EpisodeRecorder(world, ds.tmp_path(seed), cfg.image_format, logger, ds.count)
-                status.state = RECORDING
-            while not episode_done:
+        frame, sim_steps = 0, 0
+        while ds.count < cfg.episodes and not session.quit_requested:
+            take = session.new_take()
+            while not take.done:
                 if max_frames is not None and frame >= max_frames:
-                    quit_requested = True
+                    session.quit_requested = True
                     break
                 if frame_hook is not None:
                     frame_hook(frame)
                 frame += 1
-                action_keys, pending = pending, []
-                for event in pg.event.get():
-                    if event.type == pg.QUIT:
-                        action_keys.append("escape")
-                    elif event.type == pg.KEYDOWN:
-                        name = pg.key.name(event.key)
-                        if name != "escape":
-                            status.confirm_quit = False           # any other key answers "go on"
-                        if not keyboard.key_down(name):
-                            action_keys.append(name)
-                    elif event.type == pg.KEYUP:
-                        keyboard.key_up(pg.key.name(event.key))
-                if spacemouse is not None:
-                    spacemouse.poll()
-                    for press in spacemouse.pop_presses():
-                        status.confirm_quit = False
-                        if status.state == RECORDING:
-                            action_keys.append("space" if press == "right" else "gripper")
-                        elif status.state == REVIEW:
-                            action_keys.append("return" if press == "right" else "backspace")
-                        elif press == "right":
-                            action_keys.append("space")
-                for key in action_keys:
-                    if key == "escape":
-                        if status.state != READY and not status.confirm_quit:
-                            status.confirm_quit = True            # a take would be lost: ask once
-                        else:
-                            quit_requested = episode_done = True
-                    elif key in ("h", "f1"):
-                        window.show_help = not window.show_help
-                    elif key in ("+", "=", "[+]"):
-                        keyboard.change_speed(+1)
-                    elif key in ("-", "[-]"):
-                        keyboard.change_speed(-1)
-                    elif key == "r":
-                        thrown_away_as = "discarded"
-                        announce("discarded, new scene" if recorder is not None else "new scene", AMBER)
-                        episode_done = True
-                    elif key == "gripper" and spacemouse is not None:
-                        spacemouse.toggle_gripper()
-                    elif key == "space" and status.state == READY:
-                        recorder = EpisodeRecorder(world, ds.tmp_path(seed), cfg.image_format, logger, ds.count)
-                        status.state = RECORDING
-                    elif key == "space" and status.state == RECORDING:
-                        status.state = REVIEW
-                    elif key == "m" and status.state == REVIEW:
-                        status.marked = not (status.detected if status.marked is None else status.marked)
-                    elif key in ("return", "enter") and status.state == REVIEW:
-                        success = status.detected if status.marked is None else status.marked
-                        record = recorder.finish(task, loop.result(), device.name, success=success)
-                        announce(f"saved {ds.add(recorder.path, record)}", GREEN)
-                        recorder = None
-                        counts["saved"] += 1
-                        episode_done = True
-                    elif key == "backspace" and status.state in (RECORDING, REVIEW):
-                        expert_failed = watch and loop.finished and not loop.result().success
-                        thrown_away_as = "failures" if expert_failed else "discarded"
-                        announce("expert failed: not saved" if expert_failed else "discarded",
-                                 RED if expert_failed else AMBER)
-                        episode_done = True
-                status.speed = keyboard.speed_scale
-                if status.state == RECORDING and not episode_done:
-                    recorder(*loop.step())
-                    sim_steps += 1
-                    status.step = loop.t
-                    status.detected = task.success(world)
-                    if loop.finished:
-                        status.state = REVIEW
-                        status.message = "success held 1 s" if loop.result().success else "time limit"
-                        if watch:                 # the expert's episodes save themselves if they succeed
-                            pending.append("return" if loop.result().success else "backspace")
+                actions, take.pending = take.pending + read_actions(pg, keyboard, spacemouse, take.status), []
+                for key in actions:
+                    session.apply(take, key)
+                take.status.speed = keyboard.speed_scale
+                sim_steps += session.advance(take)
                 rate.tick(time.monotonic(), sim_steps)
-                status.notice = notice if time.monotonic() < notice_until else None
-                window.draw(world_frame(world, loop, rate), status)
+                take.status.notice = session.notice if time.monotonic() < session.notice_until else None
+                window.draw(world_frame(world, take.loop, rate), take.status)
                 if realtime:
                     clock.tick(world.config.control_hz)
-            if recorder is not None:              # left without saving: throw the take away
-                recorder.abort()
-                ds.discard(recorder.path)
-                counts[thrown_away_as] += 1
-            ds.skip_seed(seed)                    # the next scene is a new placement
+            session.end_take(take)
     finally:
         world.close()
         window.close()
@@ -284,4 +236,4 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
             logger.close()
         if ds is not None:
             ds.close()
-    return {"out": str(cfg.out), "task": cfg.task, "episodes": ds.count, "added": ds.count - start, **counts}
+    return {"out": str(cfg.out), "task": cfg.task, "episodes": ds.count, "added": ds.count - start, **session.counts}

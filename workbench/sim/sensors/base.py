@@ -3,20 +3,36 @@
 A modality turns the physics state into one vector of AD counts per sample. The world calls
 `on_substep` after every physics step (for quantities that must be integrated, like force) and
 `read` at the sensor rate. Adding a third modality means writing one such class and passing it
-to the world; nothing else changes.
+to the world; nothing else changes. What a modality may read of the world is the `Cell`
+protocol below, which `sim.world.World` satisfies (so this module never imports the world).
 """
 
 from __future__ import annotations
 
 import abc
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from ..world import World
-
 AD_MAX = 4095  # 12-bit converter
+
+
+class RobotLinks(Protocol):
+    id: int                                   # PyBullet body id
+    link_index: dict[str, int]                # link name -> PyBullet link index
+
+    def links_of(self, prefix: str) -> set[int]:
+        """The link indices whose names start with `prefix` (a finger's own links)."""
+
+
+class Cell(Protocol):
+    """What a modality reads of the simulated cell: the physics client, the robot's links and the
+    optical reflectivity of what a ray hits."""
+    client: int
+    robot: RobotLinks
+
+    def reflectivity(self, body: int, link: int = -1) -> float:
+        """Reflectivity in [0, 1] of a body's link, as the proximity sensors see it."""
 
 
 class SensorModality(abc.ABC):
@@ -24,14 +40,14 @@ class SensorModality(abc.ABC):
     channels: int
 
     @abc.abstractmethod
-    def attach(self, world: "World", rng: np.random.Generator) -> None:
+    def attach(self, world: Cell, rng: np.random.Generator) -> None:
         """Called once per episode after the scene is built: resolve links, draw calibration."""
 
-    def on_substep(self, world: "World") -> None:
+    def on_substep(self, world: Cell) -> None:
         """Called after every physics step; default: nothing to integrate."""
 
     @abc.abstractmethod
-    def read(self, world: "World") -> np.ndarray:
+    def read(self, world: Cell) -> np.ndarray:
         """One sample: `channels` AD counts as uint16."""
 
     @abc.abstractmethod

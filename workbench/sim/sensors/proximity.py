@@ -17,8 +17,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from ..bullet import pb
 
+from ..bullet import pb
 from ..kinematics import quat_to_matrix
 from .base import SensorModality, to_counts
 

@@ -12,8 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from ..bullet import pb
 
+from ..bullet import pb
 from .base import AD_MAX, SensorModality, to_counts
 
 

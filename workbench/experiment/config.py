@@ -1,0 +1,107 @@
+"""What one `workbench run` is asked for: its conditions and settings.
+
+Conditions are configs of the same stages, not code paths:
+
+    condition    train --obs       sensor encoders                          pretraining run
+    vision       vision            -                                        -
+    none         vision+sensors    seeded random (train's --no-encoders)    -
+    image        vision+sensors    pretrain/image_s<seed>                   pretrain --method image
+    image-pair   vision+sensors    pretrain/image-pair_s<seed>              pretrain --method image-pair
+    propra       vision+sensors    pretrain/propra_s<seed>                  pretrain --method propra
+
+Seeds: seed s seeds the whole row — the pretraining run whose encoders the policy fine-tunes (the
+paper's three pretraining seeds pair with its three policy seeds) and the policy's weights and
+batches. Shared by every row: the demonstrations (one dataset) and the evaluation placements (the
+same unseen seeds for every policy, so conditions are compared on the same trials).
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..utils.errors import WorkbenchError
+
+ORDER = ("vision", "none", "image", "image-pair", "propra")      # the paper's order, tables and plots
+
+
+@dataclass(frozen=True)
+class Condition:
+    obs: str                      # train --obs
+    method: str | None            # the pretraining method whose encoders the policy fine-tunes
+    label: str                    # as the paper's tables name it
+
+
+CONDITIONS = {
+    "vision": Condition("vision", None, "Vision only"),
+    "none": Condition("vision+sensors", None, "None (random encoders)"),
+    "image": Condition("vision+sensors", "image", "Image anchor"),
+    "image-pair": Condition("vision+sensors", "image-pair", "Image anchor + pair"),
+    "propra": Condition("vision+sensors", "propra", "PROPRA"),
+}
+
+
+
+def parse_conditions(text: str) -> tuple[str, ...]:
+    """argparse type of --conditions: a comma-separated list of known conditions."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in CONDITIONS]
+    if unknown or not names:
+        what = f"unknown condition {unknown[0]!r}" if unknown else "no condition given"
+        raise argparse.ArgumentTypeError(f"{what}; expected a comma-separated list of: {', '.join(ORDER)}")
+    return tuple(dict.fromkeys(names))
+
+
+@dataclass
+class RunConfig:
+    task: str
+    out: Path
+    preset: str = "quick"
+    conditions: tuple[str, ...] = ("propra",)
+    seeds: int = 1                          # seeds 0 .. seeds-1
+    trials: int = 20
+    data: Path | None = None                # None: collect `episodes` scripted demonstrations into out/data
+    episodes: int | None = None             # when collecting (default 50)
+    image_size: int | None = None           # when collecting (default 96 for quick, 224 for paper)
+    epochs: int | None = None               # policy epochs (default: the preset's)
+    pretrain_epochs: int | None = None      # pretraining epochs, every method (default: the preset's)
+    max_steps: int | None = None            # cap on each rollout (default: the task's time limit)
+    workers: int = 2                        # collection and evaluation processes
+    rerun: bool = False
+    rerun_save: Path | None = None
+    progress: bool = True
+
+    def __post_init__(self):
+        self.out = Path(self.out)
+        unknown = [c for c in self.conditions if c not in CONDITIONS]
+        if unknown:
+            raise WorkbenchError(f"--conditions: unknown condition {unknown[0]!r}; expected a comma-separated list "
+                                 f"of: {', '.join(ORDER)}")
+        if self.seeds < 1:
+            raise WorkbenchError(f"--seeds must be at least 1, got {self.seeds}")
+        if self.data is not None and (self.episodes is not None or self.image_size is not None):
+            flag = "--episodes" if self.episodes is not None else "--image-size"
+            raise WorkbenchError(f"{flag} applies when `workbench run` collects the demonstrations; "
+                                 f"--data {self.data} is used as it is")
+
+    @property
+    def seed_list(self) -> list[int]:
+        return list(range(self.seeds))
+
+    @property
+    def ordered(self) -> list[str]:
+        return [c for c in ORDER if c in self.conditions]
+
+    @property
+    def methods(self) -> list[str]:
+        return [CONDITIONS[c].method for c in self.ordered if CONDITIONS[c].method]
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """Ctrl-C (or a stage's own interruption) during `stage`; finished stages are kept."""
+
+    def __init__(self, stage: str):
+        super().__init__(stage)
+        self.stage = stage
+

@@ -1,0 +1,76 @@
+"""What each stage of a `workbench run` does: the verbs' library functions on the plan's folders.
+
+A stage's `status` says how: "resume" continues a train run from its checkpoint, "redo"
+replaces what an unfinished or stale attempt left.
+"""
+
+from __future__ import annotations
+
+import shutil
+
+from ..utils.errors import WorkbenchError
+from ..utils.fsio import atomic_write_json
+from .config import CONDITIONS
+from .plan import RunPlan, Stage
+
+
+def execute(plan: RunPlan, stage: Stage) -> None:
+    """Do one stage; KeyboardInterrupt when it was stopped (its finished work is kept)."""
+    {"collect": _collect, "pretrain": _pretrain, "train": _train, "eval": _eval,
+     "analyze": _analyze}[stage.kind](plan, stage)
+
+
+def _collect(plan: RunPlan, stage: Stage) -> None:
+    from ..record.collect import CollectConfig, collect_scripted
+    collect_scripted(CollectConfig(task=plan.cfg.task, out=plan.layout.data, episodes=plan.episodes,
+                                   image_size=plan.image_size, workers=plan.cfg.workers))
+
+
+def _pretrain(plan: RunPlan, stage: Stage) -> None:
+    from ..learn.pretrain import pretrain
+    method, seed = stage.subject, stage.seed
+    s = pretrain(plan.layout.data, method, plan.layout.pretrain(method, seed), preset=plan.cfg.preset,
+                 seed=seed, progress=plan.cfg.progress, overrides=plan.pretrain_overrides,
+                 overwrite=stage.status == "redo")
+    if s["interrupted"]:
+        raise KeyboardInterrupt
+
+
+def _train(plan: RunPlan, stage: Stage) -> None:
+    from ..learn.train import train
+    condition, seed = stage.subject, stage.seed
+    cond = CONDITIONS[condition]
+    encoders = plan.layout.pretrain(cond.method, seed) if cond.method else None
+    train(plan.layout.data, plan.layout.policy(condition, seed), encoders, obs=cond.obs,
+          preset=plan.cfg.preset, seed=seed, epochs=plan.cfg.epochs, resume=stage.status == "resume",
+          overwrite=stage.status == "redo", progress=plan.cfg.progress)
+
+
+def _eval(plan: RunPlan, stage: Stage) -> None:
+    from .evaluate import EvalConfig, evaluate
+    policy, rollouts = plan.layout.policy(stage.subject, stage.seed), plan.layout.rollouts(stage.subject, stage.seed)
+    (policy / "eval.json").unlink(missing_ok=True)       # a cut-short evaluation leaves neither behind
+    if rollouts.exists():
+        shutil.rmtree(rollouts)
+    evaluate(EvalConfig(policy=policy, task=plan.cfg.task, trials=plan.cfg.trials, workers=plan.cfg.workers,
+                        record=rollouts, max_steps=plan.cfg.max_steps), progress=plan.cfg.progress)
+
+
+def _analyze(plan: RunPlan, stage: Stage) -> None:
+    from ..learn.probes import analyze
+    method, seed = stage.subject, stage.seed
+    holdout = plan.layout.holdout(method, seed, plan.cfg.ordered)
+    spec = plan.holdout_spec(holdout)
+    use = holdout if spec["in_contact"] else None       # the probe needs rollouts that reached contact
+    try:
+        result = analyze(plan.layout.pretrain(method, seed), plan.layout.data, use)
+    except WorkbenchError as e:     # the probes need what some data lacks; the success tables do not
+        plan.notes.append(f"analyze {method} s{seed} not possible: {e}")
+        return
+    if use is None:
+        result["notes"].append(f"holdout probe skipped: none of the {spec['episodes']} rollouts in "
+                               f"{holdout} reached contact")
+    result["pipeline"] = {"holdout": spec}
+    path = plan.layout.analyze(method, seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(path, result)
