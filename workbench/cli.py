@@ -90,8 +90,13 @@ def _cmd_replay(args) -> int:
 
 
 def _cmd_info(args) -> int:
-    from .data.info import dataset_info, episode_rows, format_info
+    from .data.info import dataset_info, episode_rows, format_info, format_lerobot_info
+    from .data.lerobot import is_lerobot_export, lerobot_info
 
+    if is_lerobot_export(Path(args.dir)):
+        info = lerobot_info(Path(args.dir))
+        print(json.dumps(info, indent=1) if args.json else "\n".join(format_lerobot_info(info)))
+        return 0
     info = dataset_info(Path(args.dir))
     if args.json:
         print(json.dumps(info, indent=1))
@@ -99,6 +104,28 @@ def _cmd_info(args) -> int:
     print("\n".join(format_info(info)))
     print()
     _print_table(episode_rows(info))
+    return 0
+
+
+def _cmd_export(args) -> int:
+    from .data.lerobot import ExportConfig, export_lerobot
+    from .data.info import human_bytes
+    from .tasks import load_task, task_names
+
+    known = set(task_names())
+
+    def task_text(name: str | None) -> str:
+        """The task file's summary; a task name no task file holds as it is; none: said so."""
+        if name in known:
+            return load_task(name).summary
+        return name or "unspecified task (the bag has no /episode record)"
+
+    s = export_lerobot(ExportConfig(source=Path(args.dir), out=args.out, fps=args.fps, repo_id=args.repo_id,
+                                    sensor_history=args.sensor_history, overwrite=args.overwrite), task_text)
+    left = f"; left out {len(s['skipped'])} bags (`workbench info {args.dir}` says why)" if s["skipped"] else ""
+    print(f"{s['out']}: LeRobotDataset v3.0, {_plural(s['episodes'], 'episode')}, {s['frames']} frames at "
+          f"{s['fps']} fps, {human_bytes(s['bytes'])}{left}; load it with "
+          f"LeRobotDataset({s['repo_id']!r}, root={s['out']!r})")
     return 0
 
 
@@ -281,6 +308,16 @@ def build_parser() -> argparse.ArgumentParser:
     info = sub.add_parser("info", help="summary of a dataset, a folder of robot bags or one bag")
     info.add_argument("dir", help="dataset folder, folder of rosbag2 bags, or one bag")
     info.add_argument("--json", action="store_true", help="print the summary as JSON")
+    exp = sub.add_parser("export", help="export a dataset or robot bags as a LeRobotDataset (format v3.0)")
+    exp.add_argument("dir", help="dataset folder, folder of rosbag2 bags, or one bag")
+    exp.add_argument("--format", choices=["lerobot"], default="lerobot", help="the format to write (default lerobot)")
+    exp.add_argument("--out", type=out_dir, required=True, help="the LeRobotDataset folder to write (new or empty)")
+    exp.add_argument("--fps", type=int_range(1, 1000),
+                     help="frame rate, a divisor of the data's control rate (default: the control rate)")
+    exp.add_argument("--repo-id", help="the name to load it by, LeRobotDataset(REPO_ID, root=OUT) (default local/OUT)")
+    exp.add_argument("--sensor-history", type=int_range(1, 1000), default=50,
+                     help="fingertip samples per frame, the latest L at 100 Hz (default 50, the paper's; 1: latest)")
+    exp.add_argument("--overwrite", action="store_true", help="replace the earlier export that --out holds")
     pre = sub.add_parser("pretrain", help="pretrain fingertip sensor encoders (PROPRA or a baseline)")
     pre.add_argument("--data", required=True, help="dataset folder")
     pre.add_argument("--method", required=True, choices=["propra", "image", "image-pair", "none"])
@@ -374,7 +411,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     signal.signal(signal.SIGTERM, _terminate_as_interrupt)
     commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "info": _cmd_info,
-                "pretrain": _cmd_pretrain, "train": _cmd_train, "eval": _cmd_eval, "analyze": _cmd_analyze,
+                "export": _cmd_export, "pretrain": _cmd_pretrain, "train": _cmd_train, "eval": _cmd_eval, "analyze": _cmd_analyze,
                 "run": _cmd_run, "bench": _cmd_bench}
     try:
         return commands[args.verb](args)

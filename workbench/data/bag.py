@@ -145,6 +145,7 @@ class EpisodeData:
     sensors: dict[str, tuple[np.ndarray, np.ndarray]]   # modality -> (times ns [N], counts [N, C])
     image_sizes: dict[str, tuple[int, int]]        # camera -> (height, width) of its images
     images: dict[str, np.ndarray] = field(default_factory=dict)   # camera -> [T, H, W, 3] (if decoded)
+    encoded: dict[str, list[bytes]] = field(default_factory=dict)  # camera -> T JPEG/PNG files (if asked)
 
     @property
     def length(self) -> int:
@@ -185,10 +186,11 @@ def _latest_at(times_ns: np.ndarray, step_ns: np.ndarray) -> np.ndarray:
     return np.clip(np.searchsorted(times_ns, step_ns, side="right") - 1, 0, None)
 
 
-def read_bag(path: Path, images: bool = True) -> EpisodeData:
+def read_bag(path: Path, images: bool = True, encoded: bool = False) -> EpisodeData:
     """Read one episode bag; any problem is a WorkbenchError naming the bag and what is wrong.
 
-    Without `images` only each camera's first image is decoded, for its size."""
+    Without `images` only each camera's first image is decoded, for its size. `encoded` keeps each
+    step's image as the bag holds it (the compressed file's bytes, not decoded)."""
     path = Path(path)
     where = f"bag {path}"
     if not (path / "metadata.yaml").is_file():
@@ -209,7 +211,7 @@ def read_bag(path: Path, images: bool = True) -> EpisodeData:
                 raise WorkbenchError(f"{where}: missing topic {topic}")
         series: dict[str, list] = {t: [] for t in TOPICS}
         try:
-            for conn, ns, raw in reader.messages(connections=[c for c in ours if images or "/camera/" not in c.topic]):
+            for conn, ns, raw in reader.messages(connections=[c for c in ours if images or encoded or "/camera/" not in c.topic]):
                 series[conn.topic].append((ns, TYPESTORE.deserialize_cdr(raw, conn.msgtype)))
             if not images:
                 for c in ours:
@@ -265,14 +267,16 @@ def read_bag(path: Path, images: bool = True) -> EpisodeData:
                   "rates": {"control_hz": rate_hz(step_ns), "sensor_hz": rate_hz(sensors["tactile"][0])},
                   "note": "no /episode in the bag: task, seed, device, success and calibration unknown"}
 
-    decoded, sizes = {}, {}
+    decoded, sizes, files = {}, {}, {}
     for cam, topic in CAMERA_TOPICS.items():
         msgs = series[topic]
         if not msgs:
             continue
+        idx = _latest_at(np.array([ns for ns, _ in msgs], dtype=np.int64) - origin, step_ns)
+        if encoded:
+            files[cam] = [msgs[i][1].data.tobytes() for i in idx]
         try:
             if images:
-                idx = _latest_at(np.array([ns for ns, _ in msgs], dtype=np.int64) - origin, step_ns)
                 frames = {i: decode_image(msgs[i][1].data) for i in np.unique(idx)}
                 decoded[cam] = np.stack([frames[i] for i in idx])
                 sizes[cam] = decoded[cam].shape[1:3]
@@ -282,4 +286,5 @@ def read_bag(path: Path, images: bool = True) -> EpisodeData:
             raise WorkbenchError(f"{where}: {topic} holds an undecodable image ({e})") from None
     return EpisodeData(path=path, record=record, step_ns=step_ns, state=state, action=action, joints=joints,
                        joint_names=list(joint_msgs[0][1].name), sensors=sensors,
-                       image_sizes={c: tuple(int(v) for v in hw) for c, hw in sizes.items()}, images=decoded)
+                       image_sizes={c: tuple(int(v) for v in hw) for c, hw in sizes.items()}, images=decoded,
+                       encoded=files)

@@ -1,6 +1,7 @@
 """`workbench info DIR`: what a dataset, a folder of robot bags or one bag holds, as `ros2 bag
 info` tells it for one bag: episodes, tasks, devices, steps, success, contact onsets, sensors,
-image sizes, storage, size, and the bags that cannot be used and why."""
+image sizes, storage, size, and the bags that cannot be used and why; and what a LeRobotDataset
+that `workbench export` wrote holds."""
 
 from __future__ import annotations
 
@@ -122,3 +123,16 @@ def episode_rows(info: dict) -> list[dict]:
              "steps": e["steps"], "success": _show(e["success"]), "onset": _show(e["contact_onset"]),
              "images": " ".join(e["image_sizes"].values()) or "-", "storage": e["storage"],
              "size": human_bytes(e["bytes"])} for e in info["episodes"]]
+
+
+def format_lerobot_info(i: dict) -> list[str]:
+    """`info` of an exported LeRobotDataset folder (`lerobot.lerobot_info`)."""
+    lengths = i["lengths"]
+    lines = [f"{i['root']}: {i['format']}, {i['episodes']} episodes, {i['frames']} frames at {i['fps']} fps, "
+             f"{human_bytes(i['bytes'])} in {i['data_files']} data file{'s' if i['data_files'] != 1 else ''}",
+             f"  tasks          {'; '.join(i['tasks'])}",
+             f"  success        {i['success']} of {i['success_known']} episodes with a known outcome",
+             f"  frames         median {int(np.median(lengths)) if lengths else 0} per episode "
+             f"(min {min(lengths, default=0)}, max {max(lengths, default=0)})"]
+    lines += [f"  {k:40s} {dtype} {list(shape)}" for k, (dtype, shape) in i["features"].items()]
+    return lines
