@@ -121,13 +121,16 @@ def run_copy(trained_run, tmp_path) -> Path:
      "integer >= 1"),
     (["eval", "--policy", "DATA", "--task", "pick_cup", "--trials", "2", "--min-success", "1.5"], "--min-success",
      "a number in 0.0..1.0, got '1.5'"),
+    (["export", "DATA", "--fps", "0"], "--fps", "integer in 1..1000, got '0'"),
+    (["export", "DATA", "--sensor-history", "0"], "--sensor-history", "integer in 1..1000, got '0'"),
+    (["export", "DATA", "--format", "hdf5"], "--format", "invalid choice: 'hdf5'"),
     (["run", "--task", "pick_cup", "--seeds", "0"], "--seeds", "integer >= 1, got '0'"),
     (["run", "--task", "pick_cup", "--conditions", "propra,clip"], "--conditions",
      "unknown condition 'clip'; expected a comma-separated list of: vision, none, image, image-pair, propra"),
 ])
 def test_numeric_flags_are_checked_before_anything_is_created(tiny_dataset, tmp_path, args, flag, expected):
     args = [str(tiny_dataset) if a == "DATA" else a for a in args]
-    if args[0] in ("collect", "pretrain", "train", "eval", "run"):
+    if args[0] in ("collect", "pretrain", "train", "eval", "run", "export"):
         args += ["--out", tmp_path / "out"]
     assert_one_error(workbench(*args), None, args[0], f"argument {flag}: ", expected)
     assert not (tmp_path / "out").exists()
@@ -162,6 +165,8 @@ def test_out_under_a_regular_file_is_named(tmp_path, tiny_dataset):
     assert_one_error(proc, None, "analyze", f"{tmp_path} is a folder, expected a file name")
     proc = workbench("replay", tiny_dataset, "--rerun-save", tmp_path / "file" / "x.rrd")
     assert_one_error(proc, None, "replay", "is a file, not a folder")
+    proc = workbench("export", tiny_dataset, "--out", tmp_path / "file" / "lr")
+    assert_one_error(proc, None, "export", f"{tmp_path / 'file'} is a file, not a folder")
 
 
 def test_os_errors_after_parsing_meet_the_cli_boundary(dataset):
@@ -206,6 +211,7 @@ def test_read_only_out_is_refused(read_only, tiny_dataset):
                      f"{ro} is not writable")
     assert_one_error(workbench("replay", tiny_dataset, "--rerun-save", ro / "x.rrd"), None, "replay",
                      f"{ro} is not writable")
+    assert_one_error(workbench("export", tiny_dataset, "--out", ro / "lr"), None, "export", f"{ro} is not writable")
 
 
 def test_read_only_dataset_is_read_without_a_cache(read_only, dataset):
@@ -644,4 +650,7 @@ def test_data_naming_a_file_or_a_folder_without_bags(tmp_path, tiny_dataset, cap
     assert_one_error(rc, err, "pretrain", f"{tmp_path / 'f.json'} is a file, not a dataset folder")
     proc = workbench("replay", tmp_path / "empty", "--episode", "0", "--rerun-save", tmp_path / "x.rrd")
     assert_one_error(proc, None, "replay", f"{tmp_path / 'empty'} is no rosbag2 bag and holds none")
+    rc, err = in_process(capsys, "export", tmp_path / "missing", "--out", tmp_path / "lr")
+    assert_one_error(rc, err, "export", f"dataset folder {tmp_path / 'missing'} does not exist")
+    assert not (tmp_path / "lr").exists()
     assert not (tmp_path / "r").exists()

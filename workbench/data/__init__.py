@@ -1,3 +1,3 @@
-"""Episodes on disk: bags (rosbag2/MCAP), dataset folders and their cache, `info`, `replay` and the
-Rerun layout episodes are shown in. Imports `sim` and `utils`.
+"""Episodes on disk: bags (rosbag2/MCAP), dataset folders and their cache, `info`, `replay`, the
+export to a LeRobotDataset, and the Rerun layout episodes are shown in. Imports `sim` and `utils`.
 """
