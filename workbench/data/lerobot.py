@@ -203,6 +203,55 @@ class _DataFiles:
             self.writer = None
 
 
+class _EpisodeWriter:
+    """Appends episodes as frames to the data files and keeps what the metadata need: the
+    episode rows, the task strings, the running statistics."""
+
+    def __init__(self, pa, pq, root: Path, features: dict, cameras: dict, fps: int, history: int):
+        self.pa, self.features, self.cameras, self.fps, self.history = pa, features, cameras, fps, history
+        self.schema = pa.schema([(k, _arrow_type(pa, ft)) for k, ft in features.items()])
+        self.data = _DataFiles(pa, pq, root, self.schema)
+        self.stats, self.episodes, self.texts, self.total = _Stats(), [], [], 0
+
+    def add(self, ep, task: str) -> None:
+        pa, e, start = self.pa, len(self.episodes), self.total
+        steps = frame_steps(ep.step_ns, self.fps)
+        n = len(steps)
+        if task not in self.texts:
+            self.texts.append(task)
+        cols = {"observation.state": ep.state[steps], "action": ep.action[steps]}
+        for m in ep.sensors:
+            hist = ep.history(m, self.history)[steps].astype(np.float32)
+            cols[f"observation.{m}"] = hist[:, 0] if self.history == 1 else hist
+        row = {"episode_index": e, "tasks": [task], "length": n, "dataset_from_index": start,
+               "dataset_to_index": start + n}
+        for key, values in cols.items():
+            axes = (0,) if values.ndim == 2 else (0, 1)
+            self.stats.add(key, values, axes)
+            own = _Stats()
+            own.add(key, values, axes)
+            row.update({f"stats/{key}/{s}": v for s, v in own.result(key, n).items()})
+        arrays = {k: _column(pa, v) for k, v in cols.items()}
+        bag = read_bag(ep.path, images=False, encoded=True)
+        for cam in self.cameras:
+            key = f"observation.images.{cam}"
+            files = [bag.encoded[cam][s] for s in steps]
+            arrays[key] = pa.array([{"bytes": f, "path": None} for f in files], _arrow_type(pa, self.features[key]))
+            sample = np.unique(np.linspace(0, n - 1, min(n, IMAGE_STATS_FRAMES)).astype(int))
+            self.stats.add(key, np.stack([decode_image(files[i]) for i in sample]) / 255.0, (0, 1, 2))
+        arrays["timestamp"] = pa.array(np.arange(n, dtype=np.float32) / np.float32(self.fps), pa.float32())
+        arrays["frame_index"] = pa.array(np.arange(n), pa.int64())
+        arrays["episode_index"] = pa.array(np.full(n, e), pa.int64())
+        arrays["index"] = pa.array(np.arange(start, start + n), pa.int64())
+        arrays["task_index"] = pa.array(np.full(n, self.texts.index(task)), pa.int64())
+        chunk, file = self.data.write(pa.table(arrays, schema=self.schema))
+        row.update({"data/chunk_index": chunk, "data/file_index": file, "meta/episodes/chunk_index": 0,
+                    "meta/episodes/file_index": 0, "success": ep.record.get("success"),
+                    "seed": ep.record.get("seed"), "source": ep.name})
+        self.episodes.append(row)
+        self.total += n
+
+
 def export_lerobot(cfg: ExportConfig, task_text: Callable[[str | None], str]) -> dict:
     """Write the episodes `cfg.source` stands for as a LeRobotDataset in `cfg.out`, into a temporary
     sibling renamed into place at the end (nothing half-written is left); returns a summary.
@@ -226,54 +275,16 @@ def export_lerobot(cfg: ExportConfig, task_text: Callable[[str | None], str]) ->
                              f"control steps, never interpolated); expected one of {divisors}")
     cameras = {c: tuple(hw) for c, hw in first.image_sizes.items()}
     features = _features(first, cameras, cfg.sensor_history)
-    schema = pa.schema([(k, _arrow_type(pa, ft)) for k, ft in features.items()])
 
-    texts: list[str] = []
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     try:
-        data, stats, episodes, total = _DataFiles(pa, pq, tmp, schema), _Stats(), [], 0
-        for e, ep in enumerate(tqdm(ds.episodes, desc="export", unit="episode", disable=not cfg.progress)):
-            bag = read_bag(ep.path, images=False, encoded=True)
-            steps = frame_steps(ep.step_ns, fps)
-            n = len(steps)
-            text = task_text(ep.record.get("task"))
-            if text not in texts:
-                texts.append(text)
-            cols = {"observation.state": ep.state[steps], "action": ep.action[steps]}
-            for m in ep.sensors:
-                hist = ep.history(m, cfg.sensor_history)[steps].astype(np.float32)
-                cols[f"observation.{m}"] = hist[:, 0] if cfg.sensor_history == 1 else hist
-            row = {"episode_index": e, "tasks": [text], "length": n, "dataset_from_index": total,
-                   "dataset_to_index": total + n}
-            for key, values in cols.items():
-                axes = (0,) if values.ndim == 2 else (0, 1)
-                stats.add(key, values, axes)
-                ep_stats = _Stats()
-                ep_stats.add(key, values, axes)
-                row.update({f"stats/{key}/{s}": v for s, v in ep_stats.result(key, n).items()})
-            arrays = {k: _column(pa, v) for k, v in cols.items()}
-            for cam in cameras:
-                files = [bag.encoded[cam][s] for s in steps]
-                arrays[f"observation.images.{cam}"] = pa.array([{"bytes": f, "path": None} for f in files],
-                                                               _arrow_type(pa, features[f"observation.images.{cam}"]))
-                sample = np.stack([decode_image(files[i]) for i in np.unique(np.linspace(0, n - 1, min(
-                    n, IMAGE_STATS_FRAMES)).astype(int))]) / 255.0
-                stats.add(f"observation.images.{cam}", sample, (0, 1, 2))
-            arrays["timestamp"] = pa.array(np.arange(n, dtype=np.float32) / np.float32(fps), pa.float32())
-            arrays["frame_index"] = pa.array(np.arange(n), pa.int64())
-            arrays["episode_index"] = pa.array(np.full(n, e), pa.int64())
-            arrays["index"] = pa.array(np.arange(total, total + n), pa.int64())
-            arrays["task_index"] = pa.array(np.full(n, texts.index(text)), pa.int64())
-            chunk, file = data.write(pa.table(arrays, schema=schema))
-            row.update({"data/chunk_index": chunk, "data/file_index": file, "meta/episodes/chunk_index": 0,
-                        "meta/episodes/file_index": 0, "success": ep.record.get("success"),
-                        "seed": ep.record.get("seed"), "source": ep.name})
-            episodes.append(row)
-            total += n
-        data.close()
-        _write_meta(pa, pq, tmp, cfg, features, stats, episodes, texts, fps, total, cameras)
+        writer = _EpisodeWriter(pa, pq, tmp, features, cameras, fps, cfg.sensor_history)
+        for ep in tqdm(ds.episodes, desc="export", unit="episode", disable=not cfg.progress):
+            writer.add(ep, task_text(ep.record.get("task")))
+        writer.data.close()
+        _write_meta(pa, pq, tmp, cfg, writer)
         if out.exists():
             old = out.parent / f".{out.name}.old-{os.getpid()}"
             os.replace(out, old)
@@ -284,30 +295,28 @@ def export_lerobot(cfg: ExportConfig, task_text: Callable[[str | None], str]) ->
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    return {"out": str(out), "repo_id": cfg.repo_id or f"local/{out.name}", "episodes": len(episodes),
-            "frames": total, "fps": fps, "tasks": texts, "skipped": ds.skipped,
+    return {"out": str(out), "repo_id": cfg.repo_id or f"local/{out.name}", "episodes": len(writer.episodes),
+            "frames": writer.total, "fps": fps, "tasks": writer.texts, "skipped": ds.skipped,
             "bytes": sum(f.stat().st_size for f in out.rglob("*") if f.is_file())}
 
 
-def _write_meta(pa, pq, root: Path, cfg: ExportConfig, features: dict, stats: _Stats, episodes: list[dict],
-                texts: list[str], fps: int, total: int, cameras: dict) -> None:
+def _write_meta(pa, pq, root: Path, cfg: ExportConfig, w: _EpisodeWriter) -> None:
     (root / "meta").mkdir(exist_ok=True)
-    info = {"codebase_version": CODEBASE_VERSION, "robot_type": "ur5e_2f140", "total_episodes": len(episodes),
-            "total_frames": total, "total_tasks": len(texts), "chunks_size": CHUNKS_SIZE,
-            "data_files_size_in_mb": DATA_FILE_MB, "video_files_size_in_mb": VIDEO_FILE_MB, "fps": fps,
-            "splits": {"train": f"0:{len(episodes)}"}, "data_path": DATA_PATH, "video_path": None,
-            "features": features,
-            "workbench": {"source": str(cfg.source), "sensor_history": cfg.sensor_history,
-                          "repo_id": cfg.repo_id or f"local/{Path(cfg.out).name}"}}
+    repo_id = cfg.repo_id or f"local/{Path(cfg.out).name}"
+    info = {"codebase_version": CODEBASE_VERSION, "robot_type": "ur5e_2f140", "total_episodes": len(w.episodes),
+            "total_frames": w.total, "total_tasks": len(w.texts), "chunks_size": CHUNKS_SIZE,
+            "data_files_size_in_mb": DATA_FILE_MB, "video_files_size_in_mb": VIDEO_FILE_MB, "fps": w.fps,
+            "splits": {"train": f"0:{len(w.episodes)}"}, "data_path": DATA_PATH, "video_path": None,
+            "features": w.features,
+            "workbench": {"source": str(cfg.source), "sensor_history": cfg.sensor_history, "repo_id": repo_id}}
     atomic_write_json(root / "meta" / "info.json", info, indent=4)
-    out_stats = {k: stats.result(k, total) for k in stats.n if not k.startswith("observation.images.")}
-    out_stats.update({f"observation.images.{c}": stats.result(f"observation.images.{c}", total, (3, 1, 1))
-                      for c in cameras})
-    atomic_write_json(root / "meta" / "stats.json", out_stats, indent=4)
-    pq.write_table(_tasks_table(pa, texts), root / "meta" / "tasks.parquet")
+    stats = {k: w.stats.result(k, w.total, (3, 1, 1) if k.startswith("observation.images.") else None)
+             for k in w.stats.n}
+    atomic_write_json(root / "meta" / "stats.json", stats, indent=4)
+    pq.write_table(_tasks_table(pa, w.texts), root / "meta" / "tasks.parquet")
     path = root / EPISODES_PATH.format(chunk_index=0, file_index=0)
     path.parent.mkdir(parents=True)
-    pq.write_table(pa.Table.from_pylist(episodes), path)
+    pq.write_table(pa.Table.from_pylist(w.episodes), path)
 
 
 def lerobot_info(root: Path) -> dict:
