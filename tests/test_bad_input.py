@@ -373,10 +373,11 @@ def test_damaged_cache_is_rebuilt_silently(dataset, damage):
 
 @pytest.mark.parametrize("name, content, expected", [
     ("encoders.safetensors", b"\x10\x00\x00\x00\x00\x00\x00\x00{", "not a readable safetensors file"),
-    ("config.json", b"{}", "missing key(s) 'method'"),
+    ("config.json", b"{}", "damaged, missing key 'method'"),
     ("config.json", b'{"method": "propra", "seed": 0, "config": ', "not valid JSON"),
     ("normalizer.json", b'"mean"', "expected a JSON object, got str"),
-    ("normalizer.json", b'{"mean": 1, "std": 2}', "unexpected content"),
+    ("normalizer.json", b'{"mean": 1, "std": 2}', "damaged, 'mean' is an integer 1, expected an object"),
+    ("normalizer.json", b'{"mean": {"tactile": "x"}, "std": {}}', "unexpected content"),
     ("run.json", b"[]", "expected a JSON object, got list"),
 ])
 def test_damaged_run_files_are_named(run_copy, tiny_dataset, tmp_path, name, content, expected, capsys):
@@ -387,7 +388,7 @@ def test_damaged_run_files_are_named(run_copy, tiny_dataset, tmp_path, name, con
 
 @pytest.mark.parametrize("name, content, expected", [
     ("policy_ema.safetensors", b"\x10\x00\x00\x00\x00\x00\x00\x00{", "not a readable safetensors file"),
-    ("config.json", b"{}", "missing key(s) 'kind'"),
+    ("config.json", b"{}", "damaged, missing key 'kind'"),
     ("config.json", b'{"kind": "workbench policy", "policy": ', "not valid JSON"),
     ("run.json", b'"done"', "expected a JSON object, got str"),
 ])
@@ -425,6 +426,56 @@ def test_interrupted_training_exits_130_and_resumes(tiny_dataset, tmp_path, monk
     assert main(argv + ["--resume"]) == 0             # ... and continues with --resume
     assert json.loads((tmp_path / "p" / "config.json").read_text())["epochs_done"] == 2
     assert json.loads((tmp_path / "p" / "run.json").read_text())["state"] == "complete"
+
+
+# Class: run files that parse but do not fit their schema name the file and the field.
+def _set(path: Path, edit) -> None:
+    data = json.loads(path.read_text())
+    edit(data)
+    path.write_text(json.dumps(data))
+
+
+@pytest.mark.parametrize("name, edit, expected", [
+    ("config.json", lambda d: d.update(seed="0"), "'seed' is a string \"0\", expected an integer"),
+    ("config.json", lambda d: d.update(config=[]), "'config' is a list, expected an object"),
+    ("normalizer.json", lambda d: d.update(std=None), "'std' is null, expected an object"),
+    ("run.json", lambda d: d.update(verb=["pretrain"]), "'verb' is a list, expected a string"),
+])
+def test_pretrain_run_files_of_the_wrong_kind_are_named(run_copy, tiny_dataset, tmp_path, name, edit, expected,
+                                                        capsys):
+    _set(run_copy / name, edit)
+    rc = main(["analyze", "--encoders", str(run_copy), "--data", str(tiny_dataset), "--out", str(tmp_path / "a.json")])
+    assert_one_error(rc, capsys.readouterr().err, "analyze", f"{run_copy / name}: damaged", expected)
+    assert not (tmp_path / "a.json").exists()
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (lambda d: d.update(policy="quick"), "'policy' is a string \"quick\", expected an object"),
+    (lambda d: d["policy"].update(horizon="16"), "policy.horizon: expected an integer, got str '16'"),
+    (lambda d: d["policy"].update(betas=[0.9]), "policy.betas: expected 2 values, got 1"),
+    (lambda d: d["shapes"].update(state_dim=8.5), "'shapes.state_dim' is a number 8.5, expected an integer"),
+    (lambda d: d["render"].update(image_format=None), "'render.image_format' is null, expected a string"),
+    (lambda d: d.update(episodes=[{"seed": "3"}]), "'episodes[0].seed' is a string \"3\", expected an integer or null"),
+    (lambda d: d.update(epochs_done=True), "'epochs_done' is a boolean true, expected an integer"),
+])
+def test_policy_config_of_the_wrong_kind_is_named(tiny_policy, tmp_path, edit, expected, capsys):
+    run = tmp_path / "policy"
+    shutil.copytree(tiny_policy, run)
+    _set(run / "config.json", edit)
+    rc = main(["eval", "--policy", str(run), "--task", "pick_cup", "--trials", "1", "--out", str(tmp_path / "e")])
+    assert_one_error(rc, capsys.readouterr().err, "eval", f"{run / 'config.json'}", expected)
+    assert not (tmp_path / "e").exists()
+
+
+def test_a_curve_of_the_wrong_kind_is_named_by_resume(tiny_policy, tiny_dataset, tmp_path, capsys):
+    run = tmp_path / "policy"
+    shutil.copytree(tiny_policy, run)
+    _set(run / "run.json", lambda d: d.update(state="interrupted"))
+    _set(run / "curve.json", lambda d: d.update(steps={"0": 1.0}))
+    rc = main(["train", "--data", str(tiny_dataset), "--out", str(run), "--obs", "vision+sensors", "--no-encoders",
+               "--resume", "--epochs", "3"])
+    assert_one_error(rc, capsys.readouterr().err, "train", f"{run / 'curve.json'}: damaged",
+                     "'steps' is an object, expected a list")
 
 
 def test_damaged_run_file_is_one_line_from_a_subprocess(run_copy, tiny_dataset, tmp_path):

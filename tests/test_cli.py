@@ -10,9 +10,7 @@ from workbench.cli import main
 
 
 def test_help_lists_every_verb(capsys):
-    with pytest.raises(SystemExit) as e:
-        main(["--help"])
-    assert e.value.code == 0
+    assert main(["--help"]) == 0                       # main returns the parser's exit code, it does not exit
     out = capsys.readouterr().out
     for verb in ["tasks", "collect", "replay", "info", "pretrain", "train", "eval", "analyze", "run", "bench"]:
         assert verb in out

@@ -1,6 +1,7 @@
 """`workbench run` (the one-command pipeline) and `workbench eval`'s CI gate (--min-success, --junit)."""
 
 import dataclasses
+import json
 import re
 import subprocess
 import time
@@ -96,6 +97,20 @@ def test_run_resumes_after_ctrl_c_writes_the_tables_and_skips_what_is_done(tiny_
     assert main(argv) == 0
     assert capsys.readouterr().out.count("done, skipped") == 2 and time.perf_counter() - t0 < 20
     assert all(s["status"] == "skipped" for s in read_json(out / "results.json")["stages"])
+
+    stages = (out / "stages.json").read_text()    # run files of the wrong kind: stages.json is named ...
+    (out / "stages.json").write_text(json.dumps({**json.loads(stages), "eval none s0": {"seconds": "3",
+                                                                                        "complete": True}}))
+    assert main(argv) == 2
+    assert error_lines(capsys.readouterr().err) == [
+        f"workbench run: error: {out / 'stages.json'}: damaged, 'eval none s0.seconds' is a string \"3\", "
+        "expected a number"]
+    (out / "stages.json").write_text(stages)       # ... an eval.json that does not fit is evaluated again
+    report = out / "policy" / "none_s0" / "eval.json"
+    report.write_text(json.dumps({**json.loads(report.read_text()), "trials": "2"}))
+    assert main(argv) == 0
+    assert "eval none s0 (again: unfinished or stale)" in capsys.readouterr().out
+    assert read_json(report)["trials"] == 2
 
 
 @pytest.mark.slow

@@ -199,8 +199,7 @@ def test_none_saves_untrained_encoders_equal_to_the_untrained_reference(tiny_dat
 def test_pretrain_bad_input(tiny_dataset, tmp_path, capsys):
     with pytest.raises(WorkbenchError, match="--method 'clip' unknown; expected one of: propra, image, image-pair, none"):
         pretrain(tiny_dataset, "clip", tmp_path / "x")
-    with pytest.raises(SystemExit):
-        main(["pretrain", "--data", str(tiny_dataset), "--method", "clip", "--out", str(tmp_path / "x")])
+    assert main(["pretrain", "--data", str(tiny_dataset), "--method", "clip", "--out", str(tmp_path / "x")]) == 2
     assert "invalid choice: 'clip'" in capsys.readouterr().err
     single = tmp_path / "single"
     single.mkdir()

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import sys
 from pathlib import Path
 
-from .utils.cliargs import Parser, fail, float_range, int_range, os_error_line, out_dir, out_file, seed_int
+from .utils.cliargs import (Parser, dataset_dir, fail, float_range, int_range, os_error_line, out_dir, out_file,
+                             run_of, seed_int)
 from .utils.errors import WorkbenchError
+from .utils.streams import guard_streams, silence_stdout
 
 MAX_WORKERS = 64
 
@@ -268,6 +269,15 @@ def _cmd_run(args) -> int:
     return 0
 
 
+def task_name(text: str) -> str:
+    """argparse type of --task: a task file's name, checked at parse time."""
+    from .tasks import check_task_name
+    try:
+        return check_task_name(text)
+    except WorkbenchError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
 def _add_rerun_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument("--rerun", action="store_true", help="stream to a Rerun viewer (spawned or connected)")
@@ -285,7 +295,7 @@ def build_parser() -> argparse.ArgumentParser:
     tasks = sub.add_parser("tasks", help="list the tasks with one line each")
     tasks.add_argument("name", nargs="?", help="show one task's definition (objects, regions, thresholds)")
     collect = sub.add_parser("collect", help="collect demonstrations (keyboard, 3D mouse or scripted expert)")
-    collect.add_argument("--task", required=True, help="task name (see `workbench tasks`)")
+    collect.add_argument("--task", type=task_name, required=True, help="task name (see `workbench tasks`)")
     collect.add_argument("--device", required=True, choices=["keyboard", "spacemouse", "scripted"])
     collect.add_argument("--episodes", type=int_range(1), required=True, help="episodes the folder should hold")
     collect.add_argument("--out", type=out_dir, required=True,
@@ -301,15 +311,15 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--keep-failures", action="store_true", help="scripted: also save failed episodes")
     _add_rerun_flags(collect)
     replay = sub.add_parser("replay", help="replay a recorded episode into Rerun")
-    replay.add_argument("dir", help="dataset folder, folder of rosbag2 bags, or one bag")
+    replay.add_argument("dir", type=dataset_dir, help="dataset folder, folder of rosbag2 bags, or one bag")
     replay.add_argument("--episode", type=int_range(0), help="episode index (default: all)")
     replay.add_argument("--rerun-save", metavar="FILE.rrd", type=out_file,
                         help="write an .rrd file instead of spawning a viewer")
     info = sub.add_parser("info", help="summary of a dataset, a folder of robot bags or one bag")
-    info.add_argument("dir", help="dataset folder, folder of rosbag2 bags, or one bag")
+    info.add_argument("dir", type=dataset_dir, help="dataset folder, folder of rosbag2 bags, one bag, or an export")
     info.add_argument("--json", action="store_true", help="print the summary as JSON")
     exp = sub.add_parser("export", help="export a dataset or robot bags as a LeRobotDataset (format v3.0)")
-    exp.add_argument("dir", help="dataset folder, folder of rosbag2 bags, or one bag")
+    exp.add_argument("dir", type=dataset_dir, help="dataset folder, folder of rosbag2 bags, or one bag")
     exp.add_argument("--format", choices=["lerobot"], default="lerobot", help="the format to write (default lerobot)")
     exp.add_argument("--out", type=out_dir, required=True, help="the LeRobotDataset folder to write (new or empty)")
     exp.add_argument("--fps", type=int_range(1, 1000),
@@ -319,7 +329,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="fingertip samples per frame, the latest L at 100 Hz (default 50, the paper's; 1: latest)")
     exp.add_argument("--overwrite", action="store_true", help="replace the earlier export that --out holds")
     pre = sub.add_parser("pretrain", help="pretrain fingertip sensor encoders (PROPRA or a baseline)")
-    pre.add_argument("--data", required=True, help="dataset folder")
+    pre.add_argument("--data", type=dataset_dir, required=True, help="dataset folder")
     pre.add_argument("--method", required=True, choices=["propra", "image", "image-pair", "none"])
     pre.add_argument("--out", type=out_dir, required=True, help="run folder to write (new or empty)")
     pre.add_argument("--overwrite", action="store_true", help="replace the run that --out holds")
@@ -329,11 +339,11 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--image-weights", help="ImageNet ResNet-18 weights (torchvision names; .safetensors or .pt)")
     _add_rerun_flags(pre)
     tr = sub.add_parser("train", help="train a diffusion policy")
-    tr.add_argument("--data", required=True, help="dataset folder (demonstrations)")
+    tr.add_argument("--data", type=dataset_dir, required=True, help="dataset folder (demonstrations)")
     tr.add_argument("--out", type=out_dir, required=True, help="run folder to write (new or empty)")
     tr.add_argument("--overwrite", action="store_true", help="replace the run that --out holds")
     enc = tr.add_mutually_exclusive_group()
-    enc.add_argument("--encoders", help="a `workbench pretrain` run: its sensor encoders and normaliser, fine-tuned")
+    enc.add_argument("--encoders", type=run_of("pretrain"), help="a `workbench pretrain` run: its sensor encoders and normaliser, fine-tuned")
     enc.add_argument("--no-encoders", action="store_true", help="randomly initialised sensor encoders")
     tr.add_argument("--obs", choices=["vision", "vision+sensors"], default="vision+sensors",
                     help="vision: cameras + q_t; vision+sensors: + tactile and proximity tokens (default)")
@@ -345,8 +355,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="auto: CUDA (bf16 autocast) when present, else CPU")
     _add_rerun_flags(tr)
     ev = sub.add_parser("eval", help="evaluate a policy by rollouts")
-    ev.add_argument("--policy", required=True, help="a `workbench train` run folder")
-    ev.add_argument("--task", required=True, help="task name (the policy's own)")
+    ev.add_argument("--policy", type=run_of("train"), required=True, help="a `workbench train` run folder")
+    ev.add_argument("--task", type=task_name, required=True, help="task name (the policy's own)")
     ev.add_argument("--trials", type=int_range(1), required=True, help="rollouts, one seed each")
     ev.add_argument("--seed", type=seed_int, help="first trial seed (default: past the training seeds, at least 1000)")
     ev.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=1,
@@ -362,14 +372,14 @@ def build_parser() -> argparse.ArgumentParser:
                     help="also write JUnit XML, one test case per trial (failed rollouts as failures)")
     _add_rerun_flags(ev)
     ana = sub.add_parser("analyze", help="representation probes: time to contact, retrieval, holdout")
-    ana.add_argument("--encoders", required=True, help="a `workbench pretrain` run folder")
-    ana.add_argument("--data", required=True, help="demonstration dataset folder")
-    ana.add_argument("--holdout", help="recordings of policy execution, probed without refitting")
+    ana.add_argument("--encoders", type=run_of("pretrain"), required=True, help="a `workbench pretrain` run folder")
+    ana.add_argument("--data", type=dataset_dir, required=True, help="demonstration dataset folder")
+    ana.add_argument("--holdout", type=dataset_dir, help="recordings of policy execution, probed without refitting")
     ana.add_argument("--out", type=out_file, required=True, help="JSON file to write")
     from .experiment.config import ORDER, parse_conditions
     run = sub.add_parser("run", help="collect, pretrain, train and evaluate every condition for a task; the "
                                      "paper's tables (resumable)")
-    run.add_argument("--task", required=True, help="task name (see `workbench tasks`)")
+    run.add_argument("--task", type=task_name, required=True, help="task name (see `workbench tasks`)")
     run.add_argument("--out", type=out_dir, required=True,
                      help="the run's folder (created; the same command on it again resumes it)")
     run.add_argument("--preset", choices=["quick", "paper"], default="quick")
@@ -378,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seeds", type=int_range(1), default=1,
                      help="seeds 0..N-1, each pretraining and policy (default 1; the paper: 3)")
     run.add_argument("--trials", type=int_range(1), default=20, help="rollouts per policy (default 20)")
-    run.add_argument("--data", help="a dataset of --task to use (default: collect --episodes scripted ones into "
+    run.add_argument("--data", type=dataset_dir, help="a dataset of --task to use (default: collect --episodes scripted ones into "
                                     "OUT/data)")
     run.add_argument("--episodes", type=int_range(1), help="demonstrations to collect (default 50)")
     run.add_argument("--image-size", type=int_range(*SIZE_RANGE),
@@ -405,25 +415,36 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Exit codes: 0 done; 1 a check failed; 2 bad input or a fault, named on one stderr line;
     130 interrupted (finished work kept). Every verb's errors meet here: a WorkbenchError or an
-    OSError (read-only, not a folder, full disk ...) is one line, never a traceback. SIGTERM (a
-    cluster scheduler's preemption, `kill`) is handled as Ctrl-C, so a killed `train` keeps a
-    resumable checkpoint and its run folder says "interrupted"."""
-    args = build_parser().parse_args(argv)
+    OSError (read-only, not a folder, full disk, a full stdout ...) is one line, never a traceback.
+    SIGTERM (a cluster scheduler's preemption, `kill`) is handled as Ctrl-C from the first line on,
+    so a killed `train` keeps a resumable checkpoint and its run folder says "interrupted", and an
+    interrupt while the parser or a verb's imports load is the same one line. A closed stdout or
+    stderr is replaced by /dev/null (`utils.streams`)."""
+    guard_streams()
     signal.signal(signal.SIGTERM, _terminate_as_interrupt)
-    commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "info": _cmd_info,
-                "export": _cmd_export, "pretrain": _cmd_pretrain, "train": _cmd_train, "eval": _cmd_eval, "analyze": _cmd_analyze,
-                "run": _cmd_run, "bench": _cmd_bench}
+    verb = None
     try:
-        return commands[args.verb](args)
+        args = build_parser().parse_args(argv)
+        verb = args.verb
+        commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "info": _cmd_info,
+                    "export": _cmd_export, "pretrain": _cmd_pretrain, "train": _cmd_train, "eval": _cmd_eval,
+                    "analyze": _cmd_analyze, "run": _cmd_run, "bench": _cmd_bench}
+        rc = commands[verb](args)
+        sys.stdout.flush()                 # a full stdout is reported here, not by the interpreter at exit
+        return rc
+    except SystemExit as e:                # the parser's own exit: --help, or its one error line
+        return e.code if isinstance(e.code, int) else 0
     except WorkbenchError as e:
-        return fail(args.verb, str(e))
+        return fail(verb, str(e))
     except BrokenPipeError:                # the reader went away (`workbench info DIR | head`): not an error
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        silence_stdout()
         return 0
     except OSError as e:
-        return fail(args.verb, os_error_line(e))
+        if e.filename == "stdout":
+            silence_stdout()
+        return fail(verb, os_error_line(e))
     except KeyboardInterrupt:
-        print(f"workbench {args.verb}: interrupted", file=sys.stderr)
+        print(f"workbench{f' {verb}' if verb else ''}: interrupted", file=sys.stderr)
         return 130
 
 

@@ -27,7 +27,7 @@ from ..sim.phases import contact_onset, phase_labels
 from ..sim.world import WorldConfig
 from ..tasks import load_task
 from ..utils.errors import WorkbenchError
-from ..utils.fsio import atomic_write_bytes, atomic_write_json
+from ..utils.fsio import NUMBER, atomic_write_bytes, atomic_write_json
 from ..utils.workers import worker_pool
 
 SUCCESS_HOLD_S = 1.0
@@ -54,6 +54,12 @@ class EvalConfig:
             raise WorkbenchError(f"--workers must be at least 1, got {self.workers}")
         if self.max_steps is not None and self.max_steps < 1:
             raise WorkbenchError(f"--max-steps must be at least 1, got {self.max_steps}")
+
+
+# eval.json, as `evaluate` writes it and `workbench run` reads it back.
+EVAL_FIELDS = {"task": str, "trials": int, "successes": int, "success_rate": NUMBER, "policy": str,
+               "epochs": (int, type(None)), "max_steps": int, "seeds": [int], "wall_s": NUMBER,
+               "per_trial": [{"seed": int, "success": bool}]}
 
 
 def trial_seeds(cfg: EvalConfig, train_seeds: set[int]) -> list[int]:

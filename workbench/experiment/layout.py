@@ -64,9 +64,10 @@ def index_rows(dataset: Path) -> list[dict] | None:
         return None
 
 
-def read_or_none(path: Path) -> dict | None:
+def read_or_none(path: Path, schema: dict | tuple = ()) -> dict | None:
+    """A stage's output file, or None where it is missing or damaged (the stage is then redone)."""
     try:
-        return read_json(path)
+        return read_json(path, schema)
     except (OSError, WorkbenchError):
         return None
 

@@ -24,9 +24,11 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..learn.probes import ANALYZE_FIELDS
 from ..utils.errors import WorkbenchError
 from ..utils.runs import RunFolder, read_marker
 from .config import CONDITIONS, RunConfig
+from .evaluate import EVAL_FIELDS
 from .layout import Layout, index_rows, read_or_none, run_state
 
 # Rough seconds of each stage on a 2-core CPU with the quick preset (README's measurements); only
@@ -182,13 +184,13 @@ class RunPlan:
 
     def _eval_expected(self, seed_condition: tuple[str, int]) -> dict:
         c, seed = seed_condition
-        meta = read_or_none(self.layout.policy(c, seed) / "config.json") or {}
+        meta = read_or_none(self.layout.policy(c, seed) / "config.json", {"epochs_done": int}) or {}
         return {"trials": self.cfg.trials, "max_steps": min(self.cfg.max_steps or self.limit, self.limit),
                 "epochs": meta.get("epochs_done"),
                 "policy": str(self.layout.policy(c, seed).resolve())}
 
     def _eval_done(self, c: str, seed: int) -> bool:
-        report = read_or_none(self.layout.policy(c, seed) / "eval.json")
+        report = read_or_none(self.layout.policy(c, seed) / "eval.json", EVAL_FIELDS)
         if report is None:
             return False
         expected = self._eval_expected((c, seed))
@@ -202,7 +204,7 @@ class RunPlan:
                 "in_contact": sum(1 for r in rows if (r.get("contact_onset") or 0) >= 2)}
 
     def _analyze_done(self, method: str, seed: int, holdout: Path) -> bool:
-        result = read_or_none(self.layout.analyze(method, seed))
+        result = read_or_none(self.layout.analyze(method, seed), {**ANALYZE_FIELDS, "pipeline": {"holdout": dict}})
         return result is not None and result.get("pipeline", {}).get("holdout") == self.holdout_spec(holdout)
 
 def _all_skipped(stages: list[Stage]) -> bool:

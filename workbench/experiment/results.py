@@ -6,9 +6,10 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from ..utils.fsio import atomic_write_json, atomic_write_text, read_json
+from ..learn.probes import ANALYZE_FIELDS, HOLDOUT_FIELDS
+from ..utils.fsio import atomic_write_json, atomic_write_text, check_fields, read_json
 from .config import CONDITIONS, RunConfig
-from .layout import read_or_none
+from .evaluate import EVAL_FIELDS
 from .paper import PAPER_SUCCESS, PAPER_SUCCESS_AVG, PAPER_TASKS, PAPER_TTC
 from .plots import plot_results
 
@@ -36,7 +37,7 @@ def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: flo
     policies, first_report = [], None
     for seed in cfg.seed_list:
         for c in cfg.ordered:
-            report = read_json(lay.policy(c, seed) / "eval.json", ("trials", "successes", "success_rate"))
+            report = read_json(lay.policy(c, seed) / "eval.json", EVAL_FIELDS)
             first_report = first_report or report
             policies.append({
                 "condition": c, "seed": seed, "success_rate": report["success_rate"], "successes": report["successes"],
@@ -55,9 +56,12 @@ def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: flo
     for m in cfg.methods:
         rows = []
         for seed in cfg.seed_list:
-            r = read_or_none(lay.analyze(m, seed))
-            if r is None:
+            path = lay.analyze(m, seed)
+            if not path.is_file():
                 continue
+            r = read_json(path, ANALYZE_FIELDS)
+            if r.get("holdout") is not None:
+                check_fields(r, {"holdout": HOLDOUT_FIELDS}, str(path))
             rows.append(r)
             notes += [f"analyze {m} s{seed}: {n}" for n in r.get("notes", [])]
         if not rows:

@@ -6,9 +6,8 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..utils.fsio import atomic_write_json
+from ..utils.fsio import NUMBER, atomic_write_json, check_fields, read_json
 from .config import RunConfig, RunInterrupted
-from .layout import read_or_none
 from .plan import RunPlan, Stage
 from .results import build_results, write_results
 from .stages import execute
@@ -26,7 +25,7 @@ def run_experiment(cfg: RunConfig) -> dict:
     stages, out = plan.stages, cfg.out
     start = time.perf_counter()
     with plan.run:
-        timings = read_or_none(out / "stages.json") or {}
+        timings = read_stages(out / "stages.json")
         recording = None
         if cfg.rerun or cfg.rerun_save:
             from .recording import RunRecording
@@ -66,6 +65,15 @@ def run_experiment(cfg: RunConfig) -> dict:
                 recording.close()
         plan.run.finish()
     return results
+
+
+def read_stages(path: Path) -> dict:
+    """stages.json (seconds and completeness per stage name), checked; {} before the first stage."""
+    if not path.is_file():
+        return {}
+    data = read_json(path)
+    check_fields(data, {name: {"seconds": NUMBER, "complete": bool} for name in data}, str(path))
+    return data
 
 
 def _timed(plan: RunPlan, stage: Stage, timings: dict, out: Path) -> None:

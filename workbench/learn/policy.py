@@ -35,6 +35,7 @@ from dataclasses import asdict, dataclass, field
 import torch
 from torch import nn
 
+from ..utils.config import from_dict
 from .encoders import IMAGENET_MEAN, IMAGENET_STD, ResNet18GN, SensorEncoder, SensorEncoderConfig
 
 OBS_KINDS = ("vision", "vision+sensors")
@@ -98,8 +99,10 @@ def config_to_json(cfg: PolicyConfig) -> dict:
     return asdict(cfg)
 
 
-def config_from_json(data: dict) -> PolicyConfig:
-    return PolicyConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+def config_from_json(data: dict, source: str = "policy config") -> PolicyConfig:
+    """A PolicyConfig from config.json's "policy" object; a field of the wrong kind or value is a
+    WorkbenchError naming `source` and the field."""
+    return from_dict(PolicyConfig, data, source, "policy")
 
 
 # --- image encoders ----------------------------------------------------------------------------

@@ -336,14 +336,12 @@ def load_encoders(run: Path) -> Encoders:
     file in it, is a WorkbenchError naming the run or the file."""
     run = Path(run)
     require_run(run, "pretrain", RUN_FILES, flag="--encoders")
-    meta = read_json(run / "config.json", ("method", "seed", "config", "anchor_dim"))
-    if not isinstance(meta["config"], dict):
-        raise WorkbenchError(f"{run / 'config.json'}: damaged, 'config' is not an object")
+    meta = read_json(run / "config.json", {"method": str, "seed": int, "config": dict, "anchor_dim": int})
     fields = {f.name for f in dataclasses.fields(PretrainConfig)}
     cfg = from_dict(PretrainConfig, {k: v for k, v in meta["config"].items() if k in fields},
                     str(run / "config.json"), "config")
     try:
-        normalizer = Normalizer.from_json(read_json(run / "normalizer.json", ("mean", "std")))
+        normalizer = Normalizer.from_json(read_json(run / "normalizer.json", {"mean": dict, "std": dict}))
     except (TypeError, ValueError, AttributeError, KeyError) as e:
         raise WorkbenchError(f"{run / 'normalizer.json'}: damaged, unexpected content ({e})") from None
     path = run / "encoders.safetensors"

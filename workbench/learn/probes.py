@@ -25,7 +25,7 @@ import numpy as np
 from ..data.dataset import Dataset, load_dataset
 from ..sim.phases import APPROACH_STEPS, CONTACT
 from ..utils.errors import WorkbenchError
-from ..utils.fsio import atomic_write_json
+from ..utils.fsio import NUMBER, atomic_write_json
 from .pretrain import CHANNELS, Encoders, dataset_task, load_encoders
 
 RIDGE_ALPHA = 1.0
@@ -40,6 +40,15 @@ class Approach:
     ttc: np.ndarray              # [N] seconds to contact
     episode: np.ndarray          # [N]
 
+
+# What `analyze --out` writes and `workbench run` reads back.
+STAT = (int, float, type(None))
+RETRIEVAL = {"recall_at_1": STAT, "chance": STAT, "ratio": STAT, "queries": int}
+ANALYZE_FIELDS = {"task": (str, type(None)), "method": str, "notes": [str],
+                  "ttc_r2": {"proximity_embedding": NUMBER, "tactile_embedding": NUMBER, "raw_proximity": NUMBER,
+                             "untrained_encoder": NUMBER},
+                  "retrieval": {**RETRIEVAL, "untrained": RETRIEVAL}}
+HOLDOUT_FIELDS = {"data": str, "episodes": int, "r2_without_refit": NUMBER, "r2_refit": NUMBER}
 
 def approach_samples(enc: Encoders, ds: Dataset) -> Approach:
     prox, tac, ttc, ep_idx = [], [], [], []

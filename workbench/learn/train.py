@@ -35,9 +35,10 @@ import torch
 
 from .. import __version__
 from ..data.dataset import Dataset, load_dataset
+from ..utils.config import from_dict
 from ..utils.errors import WorkbenchError
-from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, read_json,
-                          read_safetensors)
+from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, check_fields,
+                          read_json, read_safetensors)
 from ..utils.runs import RunFolder, require_run
 from .encoders import SensorEncoderConfig
 from .policy import (EMA, PRESETS, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,
@@ -47,6 +48,11 @@ from .pretrain import PRESETS as PRETRAIN_PRESETS
 from .samples import MODALITIES, sensor_histories
 
 RAW, EMA_WEIGHTS, STATE, CONFIG = "policy.safetensors", "policy_ema.safetensors", "train_state.pt", "config.json"
+# config.json's fields that readers use (eval, --resume, `workbench run`), with their kinds.
+POLICY_CONFIG_FIELDS = {"kind": str, "policy": dict, "shapes": dict, "task": (str, type(None)),
+                        "episodes": [{"seed": (int, type(None))}], "render": {"image_size": int, "image_format": str},
+                        "epochs_done": int, "obs": str, "data": str, "preset": str, "seed": int,
+                        "?sensors": (type(None), {"?history": int, "?relative": bool, "?encoders": dict})}
 
 
 @dataclass
@@ -163,9 +169,12 @@ def shapes_to_json(shapes: PolicyShapes) -> dict:
             "sensors": {m: dataclasses.asdict(sc) for m, sc in shapes.sensors.items()}}
 
 
-def shapes_from_json(data: dict) -> PolicyShapes:
+def shapes_from_json(data: dict, source: str = "policy config") -> PolicyShapes:
+    check_fields(data, {"state_dim": int, "action_dim": int, "sensors": {m: dict for m in data.get("sensors", {})}},
+                 source, "shapes.")
     return PolicyShapes(data["state_dim"], data["action_dim"],
-                        {m: SensorEncoderConfig(**sc) for m, sc in data["sensors"].items()})
+                        {m: from_dict(SensorEncoderConfig, sc, source, f"shapes.sensors.{m}")
+                         for m, sc in data["sensors"].items()})
 
 
 def pick_device(name: str | None) -> torch.device:
@@ -214,7 +223,8 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     run = RunFolder(out, "train", overwrite=overwrite, resume=resume)     # checks only; refuses another run
     previous = _check_resume(run, data, encoders, obs, preset, seed) if resume else None
     try:   # a resumed run keeps its own config (only --epochs may extend it)
-        base = config_from_json(previous["policy"]) if previous else dataclasses.replace(PRESETS[preset], obs=obs)
+        base = (config_from_json(previous["policy"], str(out / CONFIG)) if previous
+                else dataclasses.replace(PRESETS[preset], obs=obs))
         changes = {**({} if previous else overrides or {}), **({"epochs": epochs} if epochs is not None else {})}
         cfg = dataclasses.replace(base, **changes)
     except (ValueError, TypeError) as e:
@@ -387,7 +397,7 @@ def _load_checkpoint(out: Path, model, opt, sched, ema: EMA, meta: dict, dev) ->
         opt.load_state_dict(state["optimizer"])
         sched.load_state_dict(state["lr_schedule"])
         ema.step = int(state["ema_step"])
-        curve = read_json(out / "curve.json", ("epochs", "steps"))
+        curve = read_json(out / "curve.json", {"epochs": [dict], "steps": [dict]})
     except (OSError, RuntimeError, KeyError, ValueError, pickle.UnpicklingError) as e:
         raise WorkbenchError(f"--resume: the checkpoint in {out} cannot be loaded ({type(e).__name__}: {e})") from None
     if state["epochs_done"] != meta["epochs_done"]:
@@ -422,8 +432,7 @@ def _rr():
 def read_policy_config(run: Path, flag: str = "--policy") -> dict:
     """A train run's config.json, checked: the run is a finished or interrupted `train` run."""
     require_run(run, "train", needs=(CONFIG,), flag=flag)
-    meta = read_json(Path(run) / CONFIG, ("kind", "policy", "shapes", "task", "episodes", "render", "epochs_done",
-                                          "obs", "data", "preset", "seed"))
+    meta = read_json(Path(run) / CONFIG, POLICY_CONFIG_FIELDS)
     if meta["kind"] != "workbench policy":
         raise WorkbenchError(f"{flag} {run}: {CONFIG} is not a policy run's (expected the folder of a "
                              "`workbench train` run)")
@@ -452,7 +461,8 @@ def load_policy(run: Path, weights: str = EMA_WEIGHTS, device: str = "cpu") -> T
     meta = read_policy_config(run)
     state = read_safetensors(run / weights)
     try:
-        model = DiffusionPolicy(config_from_json(meta["policy"]), shapes_from_json(meta["shapes"]))
+        source = str(run / CONFIG)
+        model = DiffusionPolicy(config_from_json(meta["policy"], source), shapes_from_json(meta["shapes"], source))
         model.load_state_dict(state)
     except (TypeError, ValueError, KeyError, RuntimeError) as e:
         raise WorkbenchError(f"--policy {run}: {weights} does not fit {CONFIG} ({type(e).__name__}: "

@@ -30,11 +30,19 @@ def load_task_file(path: Path) -> Task:
     return KINDS[kind](path.stem, path, dict(data))
 
 
-def load_task(name: str, tasks_dir: Path = TASKS_DIR) -> Task:
+def check_task_name(name: str, tasks_dir: Path = TASKS_DIR) -> str:
+    """`name` if a task file has it, else a WorkbenchError listing the names (and the one meant,
+    where only the case differs: names are matched exactly, never case-folded)."""
     names = task_names(tasks_dir)
     if name not in names:
-        raise WorkbenchError(f"unknown task {name!r}; expected one of: {', '.join(names)}")
-    return load_task_file(tasks_dir / f"{name}.toml")
+        meant = [n for n in names if n.lower() == name.lower()]
+        hint = f" (names are lower case: {meant[0]})" if meant else ""
+        raise WorkbenchError(f"unknown task {name!r}{hint}; expected one of: {', '.join(names)}")
+    return name
 
 
-__all__ = ["KINDS", "Task", "load_task", "load_task_file", "task_names"]
+def load_task(name: str, tasks_dir: Path = TASKS_DIR) -> Task:
+    return load_task_file(tasks_dir / f"{check_task_name(name, tasks_dir)}.toml")
+
+
+__all__ = ["KINDS", "Task", "check_task_name", "load_task", "load_task_file", "task_names"]

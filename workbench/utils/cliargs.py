@@ -21,7 +21,9 @@ import sys
 from pathlib import Path
 from typing import Callable, NoReturn
 
-from .errors import one_line
+from .errors import WorkbenchError, one_line
+from .fsio import broken_link
+from .runs import require_run
 
 SEED_MAX = 2**31 - 1      # what numpy, torch and pybullet all accept as a seed
 
@@ -32,6 +34,18 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:
         self.exit(2, f"{self.prog}: error: {one_line(message)} (see {self.prog} --help)\n")
+
+    def parse_args(self, args=None, namespace=None):
+        """As argparse's, but arguments no parser knows are reported by the verb's own parser
+        (`workbench info: error: unrecognized arguments: --bogus`), not by the top one."""
+        namespace, extras = self.parse_known_args(args, namespace)
+        if extras:
+            owner = self
+            for action in self._actions:
+                if isinstance(action, argparse._SubParsersAction):
+                    owner = action.choices.get(getattr(namespace, action.dest, None), owner)
+            owner.error(f"unrecognized arguments: {' '.join(extras)}")
+        return namespace
 
 
 def _describe(lo: float | None, hi: float | None, kind: str) -> str:
@@ -86,9 +100,43 @@ def _check_creatable(path: Path) -> None:
         raise argparse.ArgumentTypeError(f"{path}: {above} is not writable")
 
 
+def _check_link(path: Path) -> None:
+    problem = broken_link(path)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+
+
+def dataset_dir(text: str) -> Path:
+    """argparse type: a folder to read (a dataset, a folder of bags, one bag, an export) that exists;
+    what it holds is checked by the verb. Refused here, before any heavy import."""
+    path = Path(text)
+    _check_link(path)
+    if not path.exists():
+        raise argparse.ArgumentTypeError(f"dataset folder {path} does not exist")
+    if not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{path} is a file, not a dataset folder")
+    return path
+
+
+def run_of(verb: str) -> Callable[[str], Path]:
+    """argparse type: the folder of a usable `workbench <verb>` run (`runs.require_run`), checked
+    at parse time, so a wrong path is refused before torch is imported."""
+    def parse(text: str) -> Path:
+        path = Path(text)
+        _check_link(path)
+        try:
+            require_run(path, verb)
+        except WorkbenchError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+        return path
+    parse.__name__ = f"{verb} run"
+    return parse
+
+
 def out_dir(text: str) -> Path:
     """argparse type: a folder to write into (created if missing; an existing one is reused)."""
     path = Path(text)
+    _check_link(path)
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{path} is a file, expected a folder")
     if path.is_dir():
@@ -102,6 +150,7 @@ def out_dir(text: str) -> Path:
 def out_file(text: str) -> Path:
     """argparse type: a file to write (replaced if it exists; its folder is created if missing)."""
     path = Path(text)
+    _check_link(path)
     if path.is_dir():
         raise argparse.ArgumentTypeError(f"{path} is a folder, expected a file name")
     if path.exists() and not os.access(path, os.W_OK):
@@ -120,6 +169,6 @@ def os_error_line(e: OSError) -> str:
     return one_line(str(e))
 
 
-def fail(verb: str, message: str) -> int:
-    print(f"workbench {verb}: error: {one_line(message)}", file=sys.stderr)
+def fail(verb: str | None, message: str) -> int:
+    print(f"workbench{f' {verb}' if verb else ''}: error: {one_line(message)}", file=sys.stderr)
     return 2

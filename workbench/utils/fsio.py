@@ -15,6 +15,7 @@ holder ends, kill -9 included.
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import json
 import os
@@ -36,6 +37,21 @@ def naming(path: Path) -> Iterator[None]:
         if e.filename is None:
             e.filename = str(path)
         raise
+
+
+def broken_link(path: Path) -> str | None:
+    """Why `path`, a symbolic link, cannot be followed (a loop, a missing target); None if it is
+    no link or a working one. (`Path.exists` says only False, and mkdir then says "File exists".)"""
+    path = Path(path)
+    if not path.is_symlink():
+        return None
+    try:
+        os.stat(path)
+    except OSError as e:
+        if e.errno == errno.ELOOP:
+            return f"{path} is a symbolic link loop"
+        return f"{path} is a symbolic link to {os.readlink(path)}, which {e.strerror.lower()}"
+    return None
 
 
 _UMASK = os.umask(0o022)
@@ -85,9 +101,60 @@ def atomic_savefig(path: Path, fig, **kwargs) -> None:
 
 # --- checked reads -------------------------------------------------------------------------
 
-def read_json(path: Path, keys: tuple[str, ...] = ()) -> dict:
-    """A JSON object holding at least `keys`. Anything else (truncated, not UTF-8, `{}`, a bare
-    string, a list) is a WorkbenchError naming the file; a missing file is FileNotFoundError."""
+NUMBER = (int, float)
+KIND_NAMES = {dict: "an object", list: "a list", str: "a string", int: "an integer", float: "a number",
+              bool: "true or false", type(None): "null"}
+
+
+def _kind_of(value) -> str:
+    return "a boolean" if isinstance(value, bool) else KIND_NAMES.get(type(value), type(value).__name__)
+
+
+def _fits(value, spec) -> bool:
+    kinds = spec if isinstance(spec, tuple) else (spec,)
+    if isinstance(value, bool):                       # JSON true is no number
+        return bool in kinds
+    return isinstance(value, kinds)
+
+
+def check_fields(data: dict, schema: dict, where: str, prefix: str = "") -> None:
+    """Every key of `schema` is in `data` with a value of its kind: a type, a tuple of types, a
+    nested schema (a dict: an object checked the same way) or a one-element list (a list whose
+    items are of that kind); `(type(None), {...})` is an object or null. A key written "?name" may
+    be missing. A WorkbenchError names the first field that does not fit."""
+    for key, spec in schema.items():
+        optional, key = key.startswith("?"), key.lstrip("?")
+        name = f"{prefix}{key}"
+        if key not in data:
+            if optional:
+                continue
+            raise WorkbenchError(f"{where}: damaged, missing key {name!r}")
+        value = data[key]
+        if isinstance(spec, tuple) and any(isinstance(k, dict) for k in spec):
+            if value is None and type(None) in spec:
+                continue
+            spec = next(k for k in spec if isinstance(k, dict))
+        if isinstance(spec, dict):
+            if not isinstance(value, dict):
+                raise WorkbenchError(f"{where}: damaged, {name!r} is {_kind_of(value)}, expected an object")
+            check_fields(value, spec, where, f"{name}.")
+        elif isinstance(spec, list):
+            if not isinstance(value, list):
+                raise WorkbenchError(f"{where}: damaged, {name!r} is {_kind_of(value)}, expected a list")
+            for i, item in enumerate(value):
+                check_fields({f"[{i}]": item}, {f"[{i}]": spec[0]}, where, name)
+        elif not _fits(value, spec):
+            kinds = spec if isinstance(spec, tuple) else (spec,)
+            kinds = [k for k in kinds if not (k is int and float in kinds)]       # a number includes integers
+            expected = " or ".join(dict.fromkeys(KIND_NAMES[k] for k in kinds))
+            shown = f" {_short(value)}" if isinstance(value, (str, int, float)) else ""     # not for lists, null
+            raise WorkbenchError(f"{where}: damaged, {name!r} is {_kind_of(value)}{shown}, expected {expected}")
+
+
+def read_json(path: Path, keys: tuple[str, ...] | dict = ()) -> dict:
+    """A JSON object holding at least `keys` (a tuple: present; a dict: a schema, see
+    `check_fields`). Anything else (truncated, not UTF-8, `{}`, a bare string, a list, a field of
+    the wrong kind) is a WorkbenchError naming the file; a missing file is FileNotFoundError."""
     path = Path(path)
     raw = path.read_bytes()
     try:
@@ -99,9 +166,12 @@ def read_json(path: Path, keys: tuple[str, ...] = ()) -> dict:
         raise WorkbenchError(f"{path}: damaged, {what}") from None
     if not isinstance(data, dict):
         raise WorkbenchError(f"{path}: damaged, expected a JSON object, got {type(data).__name__} {_short(data)}")
-    missing = [k for k in keys if k not in data]
-    if missing:
-        raise WorkbenchError(f"{path}: damaged, missing key(s) {', '.join(map(repr, missing))}")
+    if isinstance(keys, dict):
+        check_fields(data, keys, str(path))
+    else:
+        missing = [k for k in keys if k not in data]
+        if missing:
+            raise WorkbenchError(f"{path}: damaged, missing key(s) {', '.join(map(repr, missing))}")
     return data
 
 

@@ -47,7 +47,7 @@ def read_marker(path: Path) -> dict | None:
     marker = Path(path) / MARKER
     if not marker.is_file():
         return None
-    data = read_json(marker, ("verb", "state"))
+    data = read_json(marker, {"verb": str, "state": str})
     if data["state"] not in STATES:
         raise WorkbenchError(f"{marker}: damaged, state {data['state']!r} is not one of {', '.join(STATES)}")
     return data
