@@ -597,14 +597,62 @@ def test_ctrl_c_with_workers_is_one_line_and_exits_130(tmp_path, how):
 # --- 6. settings that silently mix ---------------------------------------------------------------
 
 @pytest.mark.parametrize("flags, expected", [
-    (["--image-size", "32"], "holds a --image-size 16 dataset; asked to collect 32"),
-    (["--image-size", "16", "--image-format", "png"], "holds a --image-format 'jpeg' dataset; asked to collect 'png'"),
+    (["--image-size", "32"], "holds episodes recorded with --image-size 16; asked for 32"),
+    (["--image-size", "16", "--image-format", "png"], "holds episodes recorded with --image-format 'jpeg'; asked for 'png'"),
 ])
 def test_topping_up_with_other_settings_is_refused(dataset, flags, expected, capsys):
     before = snapshot(dataset)
     rc, err = in_process(capsys, "collect", *SCRIPTED[:-2], *flags, "--episodes", "4", "--out", dataset)
     assert_one_error(rc, err, "collect", expected)
     assert snapshot(dataset) == before
+
+
+def test_a_recording_folder_holds_each_seed_once_under_one_setting(tiny_policy, dataset, tmp_path, capsys):
+    rec = tmp_path / "rollouts"
+    argv = ["eval", "--policy", tiny_policy, "--task", "pick_cup", "--trials", "1", "--out", tmp_path / "e",
+            "--record", rec]
+    assert in_process(capsys, *argv, "--max-steps", "5")[0] == 0
+    before = snapshot(rec)
+    rc, err = in_process(capsys, *argv, "--max-steps", "5")                        # the same seeds again
+    assert_one_error(rc, err, "eval", f"{rec} holds the episodes of seeds 1000 already")
+    rc, err = in_process(capsys, *argv, "--max-steps", "6", "--seed", "1001")       # another setting
+    assert_one_error(rc, err, "eval", f"{rec} holds episodes recorded with --max-steps 5; asked for 6")
+    assert snapshot(rec) == before
+    demos = snapshot(dataset)
+    rc, err = in_process(capsys, *argv[:-1], dataset, "--max-steps", "5", "--seed", "1001")   # into demonstrations
+    assert_one_error(rc, err, "eval", "recorded by `workbench collect`, not `workbench eval`")
+    assert snapshot(dataset) == demos
+
+
+# Class: a verb that falls back or compares unlike things says so (stderr and its output), or refuses.
+def test_the_image_codec_comes_from_the_bags_not_from_a_damaged_index(tmp_path):
+    import workbench.learn.train as tr
+    from workbench.data.dataset import load_dataset
+    from workbench.record.collect import CollectConfig, collect_scripted
+
+    png = tmp_path / "png"
+    collect_scripted(CollectConfig(task="pick_cup", out=png, episodes=1, image_size=16, image_format="png"))
+    (png / "index.json").write_text('{"settings": ')                   # damaged: no codec to read there
+    assert tr._image_format(load_dataset(png, images=False, announce=False)) == "png"
+
+
+def test_a_holdout_of_another_task_is_refused_and_one_of_demonstrations_is_noted(trained_run, tiny_dataset, tmp_path,
+                                                                             capsys):
+    from workbench.record.collect import CollectConfig, collect_scripted
+
+    sponge = tmp_path / "sponge"
+    collect_scripted(CollectConfig(task="pick_sponge", out=sponge, episodes=1, image_size=16))
+    out = tmp_path / "a.json"
+    argv = ["analyze", "--encoders", trained_run, "--data", tiny_dataset, "--out", out]
+    rc, err = in_process(capsys, *argv, "--holdout", sponge)
+    assert_one_error(rc, err, "analyze", f"--holdout {sponge} holds pick_sponge episodes",
+                     "the holdout probe applies a regressor to recordings of the same task")
+    assert not out.exists()
+    rc = main([str(a) for a in argv + ["--holdout", tiny_dataset]])
+    captured = capsys.readouterr()
+    note = f"--holdout {tiny_dataset} holds recordings by scripted, not (only) policy executions"
+    assert rc == 0 and f"workbench analyze: note: {note}" in captured.err.splitlines()
+    assert note in json.loads(out.read_text())["notes"] and "Holdout (recordings by scripted)" in captured.out
 
 
 def test_datasets_and_runs_do_not_share_a_folder(run_copy, dataset, capsys):
@@ -705,3 +753,132 @@ def test_data_naming_a_file_or_a_folder_without_bags(tmp_path, tiny_dataset, cap
     assert_one_error(rc, err, "export", f"dataset folder {tmp_path / 'missing'} does not exist")
     assert not (tmp_path / "lr").exists()
     assert not (tmp_path / "r").exists()
+
+
+# --- 10. start-up, streams, folders of another verb, refusals before the heavy imports ------------
+
+def _signal_during_the_torch_import(argv: list, sig: int) -> subprocess.CompletedProcess:
+    """Start a verb, wait until torch's library is being loaded (the slowest import), then signal."""
+    proc = subprocess.Popen([sys.executable, "-m", "workbench", *map(str, argv)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and proc.poll() is None:
+        try:
+            if "libtorch" in Path(f"/proc/{proc.pid}/maps").read_text():
+                break
+        except OSError:
+            pass
+        time.sleep(0.005)
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=60)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out.decode(), err.decode())
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupt_while_the_imports_load_is_one_line_and_130(tiny_dataset, tmp_path, sig):
+    out = tmp_path / "p"
+    proc = _signal_during_the_torch_import(["train", "--data", tiny_dataset, "--out", out, "--no-encoders"], sig)
+    assert "Traceback" not in proc.stderr and error_lines(proc.stderr) == ["workbench train: interrupted"]
+    assert proc.returncode == 130 and not out.exists()
+
+
+def test_a_closed_stderr_or_stdout_does_not_fail_the_work(tmp_path):
+    ds = tmp_path / "ds"
+    cmd = [sys.executable, "-m", "workbench", "collect", *SCRIPTED, "--episodes", "1", "--out", str(ds)]
+    closed = subprocess.run(cmd, stderr=subprocess.PIPE, preexec_fn=lambda: os.close(1))     # >&-
+    assert closed.returncode == 0 and len(load_dataset(ds, images=False, announce=False)) == 1
+    closed = subprocess.run([sys.executable, "-m", "workbench", "info", str(ds)], stdout=subprocess.PIPE,
+                            preexec_fn=lambda: os.close(2))                                 # 2>&-
+    assert closed.returncode == 0 and "1 bag" in closed.stdout.decode()
+
+
+def test_a_full_stdout_is_one_line_naming_stdout(tiny_dataset):
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([sys.executable, "-m", "workbench", "info", str(tiny_dataset)], stdout=full,
+                              stderr=subprocess.PIPE)
+    assert proc.returncode == 2
+    assert error_lines(proc.stderr.decode()) == ["workbench info: error: stdout: No space left on device"]
+
+
+def test_arguments_no_parser_knows_are_named_by_the_verb(tiny_dataset):
+    proc = workbench("info", tiny_dataset, "--bogus")
+    assert_one_error(proc, None, "info", "unrecognized arguments: --bogus", "(see workbench info --help)")
+
+
+def test_symbolic_link_loops_and_broken_links_are_named(tmp_path, capsys):
+    (tmp_path / "a").symlink_to(tmp_path / "b")
+    (tmp_path / "b").symlink_to(tmp_path / "a")
+    (tmp_path / "gone").symlink_to(tmp_path / "missing")
+    rc, err = in_process(capsys, "info", tmp_path / "a")
+    assert_one_error(rc, err, "info", f"{tmp_path / 'a'} is a symbolic link loop")
+    rc, err = in_process(capsys, "collect", *SCRIPTED, "--episodes", "1", "--out", tmp_path / "b")
+    assert_one_error(rc, err, "collect", f"{tmp_path / 'b'} is a symbolic link loop")
+    rc, err = in_process(capsys, "export", tmp_path / "gone", "--out", tmp_path / "x")
+    assert_one_error(rc, err, "export", f"{tmp_path / 'gone'} is a symbolic link to {tmp_path / 'missing'}, which "
+                     "no such file or directory")
+
+
+def test_a_task_name_in_the_wrong_case_is_named_as_such(tiny_policy, tmp_path, capsys):
+    rc, err = in_process(capsys, "eval", "--policy", tiny_policy, "--task", "PICK_CUP", "--trials", "1")
+    assert_one_error(rc, err, "eval", "unknown task 'PICK_CUP' (names are lower case: pick_cup); expected one of")
+
+
+def test_overwrite_replaces_a_run_of_its_own_verb_only(tiny_policy, tiny_dataset, tmp_path, capsys):
+    policy = tmp_path / "policy"
+    shutil.copytree(tiny_policy, policy)
+    before = snapshot(policy)
+    rc, err = in_process(capsys, "pretrain", "--data", tiny_dataset, "--method", "none", "--out", policy,
+                         "--overwrite")
+    assert_one_error(rc, err, "pretrain", f"{policy} holds a train run (complete), not a pretrain run")
+    assert snapshot(policy) == before
+    run = tmp_path / "whole_run"
+    run.mkdir()
+    (run / "run.json").write_text(json.dumps({"verb": "run", "state": "complete", "task": "pick_cup"}))
+    (run / "results.md").write_text("# tables")
+    rc, err = in_process(capsys, "train", "--data", tiny_dataset, "--out", run, "--no-encoders", "--overwrite")
+    assert_one_error(rc, err, "train", f"{run} holds a run run (complete), not a train run")
+    assert (run / "results.md").read_text() == "# tables"
+
+
+def test_a_training_interrupted_in_its_first_epoch_is_not_offered_resume(tiny_dataset, tmp_path, capsys):
+    out = tmp_path / "p"
+    out.mkdir()
+    (out / "run.json").write_text(json.dumps({"verb": "train", "state": "interrupted"}))
+    rc, err = in_process(capsys, "train", "--data", tiny_dataset, "--out", out, "--no-encoders")
+    line = assert_one_error(rc, err, "train", "already holds a train run (interrupted); pass --overwrite to replace it")
+    assert "--resume" not in line
+
+
+def test_junit_is_written_before_it_is_announced(tiny_policy, tmp_path, capsys, monkeypatch):
+    import workbench.experiment.evaluate as ev
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(tmp_path / "j.xml"))
+
+    monkeypatch.setattr(ev, "write_junit", full)
+    rc = main(["eval", "--policy", str(tiny_policy), "--task", "pick_cup", "--trials", "1", "--max-steps", "3",
+               "--out", str(tmp_path / "e"), "--junit", str(tmp_path / "j.xml")])
+    captured = capsys.readouterr()
+    assert_one_error(rc, captured.err, "eval", f"{tmp_path / 'j.xml'}: No space left on device")
+    assert "j.xml" not in captured.out
+
+
+def test_a_multi_line_library_message_is_one_line_everywhere(tmp_path):
+    from workbench.utils.errors import WorkbenchError
+    assert str(WorkbenchError("bag x: cannot be opened (YAMLError: while parsing\n  in line 3\n  expected ':')")) == (
+        "bag x: cannot be opened (YAMLError: while parsing in line 3 expected ':')")
+
+
+@pytest.mark.parametrize("args", [
+    ["eval", "--policy", "MISSING", "--task", "pick_cup", "--trials", "1"],
+    ["train", "--data", "MISSING", "--out", "OUT", "--no-encoders"],
+    ["analyze", "--encoders", "MISSING", "--data", "MISSING", "--out", "OUT/a.json"],
+    ["pretrain", "--data", "MISSING", "--method", "propra", "--out", "OUT"],
+])
+def test_a_wrong_path_is_refused_before_torch_is_imported(tmp_path, args):
+    args = [str(tmp_path / a) if a in ("MISSING", "OUT") else a.replace("OUT", str(tmp_path / "out")) for a in args]
+    code = ("import sys\nfrom workbench.cli import main\nrc = main(sys.argv[1:])\n"
+            "print(rc, 'torch' in sys.modules)")
+    proc = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=60)
+    assert proc.stdout.split() == ["2", "False"], (proc.stdout, proc.stderr)
+    assert len(error_lines(proc.stderr)) == 1 and f"{tmp_path / 'MISSING'}" in proc.stderr

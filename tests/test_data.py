@@ -106,7 +106,7 @@ def test_collect_resumes_and_tops_up(tmp_path):
     index = json.loads((tmp_path / "ds" / "index.json").read_text())
     assert [e["seed"] for e in index["episodes"]] == [0, 1] and index["next_seed"] == 2
     assert [e["name"] for e in index["episodes"]] == ["episode_0000", "episode_0001"]
-    with pytest.raises(WorkbenchError, match="holds a task 'pick_sponge' dataset; asked to collect 'pick_cup'"):
+    with pytest.raises(WorkbenchError, match="holds episodes recorded with task 'pick_sponge'; asked for 'pick_cup'"):
         DatasetWriter(tmp_path / "ds", {"task": "pick_cup"})
 
 

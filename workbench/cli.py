@@ -196,13 +196,13 @@ def _cmd_eval(args) -> int:
              "contact": "-" if t["contact_onset"] is None else t["contact_onset"],
              "t_success_s": "-" if t["time_to_success_s"] is None else t["time_to_success_s"],
              "infer_ms": t["inference_ms_median"]} for t in r["per_trial"]]
+    if args.junit:                          # written before it is announced
+        write_junit(args.junit, r, args.min_success)
     _print_table(rows)
     print(f"{r['task']}: {r['successes']}/{r['trials']} successful ({100 * r['success_rate']:.0f} %), seeds "
           f"{r['seeds'][0]}..{r['seeds'][1]}, inference median {r['inference_ms_median']:.1f} ms / p95 "
           f"{r['inference_ms_p95']:.1f} ms per chunk; wrote {Path(args.out or args.policy) / 'eval.json'}"
           + (f" and {args.junit}" if args.junit else ""))
-    if args.junit:
-        write_junit(args.junit, r, args.min_success)
     short = below_floor(r, args.min_success)
     if short:                              # a check that failed, not bad input: exit 1
         print(f"workbench eval: {short}", file=sys.stderr)
@@ -214,6 +214,8 @@ def _cmd_analyze(args) -> int:
     from .learn.probes import analyze, format_rows
 
     result = analyze(Path(args.encoders), Path(args.data), Path(args.holdout) if args.holdout else None, args.out)
+    for note in result["notes"]:           # also in the output file and the table
+        print(f"workbench analyze: note: {note}", file=sys.stderr)
     print(format_rows(result))
     print(f"wrote {args.out}")
     return 0

@@ -181,6 +181,25 @@ def bag_overview(path: Path) -> dict:
         raise WorkbenchError(f"bag {path}: cannot be opened ({type(e).__name__}: {e})") from None
 
 
+def bag_image_format(path: Path) -> str | None:
+    """The codec of a bag's camera images, "jpeg" or "png", from the first image's own bytes (the
+    bag is the truth, not a summary beside it); None for a bag without camera images."""
+    try:
+        with Reader(path) as reader:
+            cams = [c for c in reader.connections if c.topic in CAMERA_TOPICS.values() and c.msgcount]
+            if not cams:
+                return None
+            _, _, raw = next(reader.messages(connections=cams[:1]))
+            data = bytes(TYPESTORE.deserialize_cdr(raw, cams[0].msgtype).data[:8])
+    except Exception as e:   # noqa: BLE001 - rosbags raises several types for broken files
+        raise WorkbenchError(f"bag {path}: cannot be read ({type(e).__name__}: {e})") from None
+    if data.startswith(b"\x89PNG"):
+        return "png"
+    if data.startswith(b"\xff\xd8"):
+        return "jpeg"
+    raise WorkbenchError(f"bag {path}: its images are neither JPEG nor PNG (first bytes {data.hex()})")
+
+
 def _latest_at(times_ns: np.ndarray, step_ns: np.ndarray) -> np.ndarray:
     """Index of the latest message at or before each step (the first one for steps before it)."""
     return np.clip(np.searchsorted(times_ns, step_ns, side="right") - 1, 0, None)

@@ -36,8 +36,11 @@ from .bag import CAMERA_TOPICS, EpisodeData, bag_storage, rate_hz, read_bag
 
 INDEX = "index.json"
 CACHE_VERSION = 2
-# Settings a folder keeps for all its episodes: a top-up must ask for the same (name as shown).
-KEPT_SETTINGS = {"task": "task", "image_size": "--image-size", "image_format": "--image-format"}
+# Settings a folder keeps for all its episodes: a top-up must ask for the same (name as shown). A
+# folder of recorded rollouts (`eval --record`) also keeps the policy and the rollout settings.
+KEPT_SETTINGS = {"task": "task", "image_size": "--image-size", "image_format": "--image-format",
+                 "recorded_by": "verb", "policy": "--policy", "policy_epochs": "policy epochs",
+                 "max_steps": "--max-steps", "action_steps": "--action-steps"}
 
 
 def episode_dirs(root: Path) -> list[Path]:
@@ -96,8 +99,10 @@ class DatasetWriter:
             for key, label in KEPT_SETTINGS.items():
                 was, asked = old["settings"].get(key), settings.get(key)
                 if None not in (was, asked) and was != asked:
-                    raise WorkbenchError(f"{self.root} holds a {label} {was!r} dataset; asked to collect {asked!r} "
-                                         f"(top it up with the same {label}, or collect into another folder)")
+                    what = (f"episodes recorded by `workbench {was}`, not `workbench {asked}`" if key == "recorded_by"
+                            else f"episodes recorded with {label} {was!r}; asked for {asked!r}")
+                    raise WorkbenchError(f"{self.root} holds {what} (add to it with the same {label}, or use another "
+                                         "folder)")
             index["settings"] = {**settings, **old["settings"]}
             index["next_seed"] = max(index["next_seed"], old.get("next_seed", 0))
             index["episodes"] = old["episodes"]
@@ -132,6 +137,14 @@ class DatasetWriter:
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
         return tmp / "episode"
+
+    def require_new_seeds(self, seeds: list[int]) -> None:
+        """Each seed's episode is in a folder once: refuse seeds it holds already."""
+        held = sorted({e["seed"] for e in self.index["episodes"]} & set(seeds))
+        if held:
+            shown = ", ".join(map(str, held[:5])) + (" …" if len(held) > 5 else "")
+            raise WorkbenchError(f"{self.root} holds the episodes of seeds {shown} already; record into another "
+                                 "folder (or remove it first)")
 
     def discard(self, bag: Path) -> None:
         shutil.rmtree(bag.parent if bag.parent.name.startswith(".tmp-") else bag, ignore_errors=True)

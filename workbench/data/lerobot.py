@@ -32,7 +32,7 @@ import numpy as np
 
 from ..sim.robot import ARM_JOINTS
 from ..utils.errors import WorkbenchError
-from ..utils.fsio import atomic_write_json
+from ..utils.fsio import atomic_write_json, naming
 from .bag import decode_image, rate_hz, read_bag
 from .dataset import load_dataset
 from .rerun_log import STATE_NAMES
@@ -280,11 +280,12 @@ def export_lerobot(cfg: ExportConfig, task_text: Callable[[str | None], str]) ->
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     try:
-        writer = _EpisodeWriter(pa, pq, tmp, features, cameras, fps, cfg.sensor_history)
-        for ep in tqdm(ds.episodes, desc="export", unit="episode", disable=not cfg.progress):
-            writer.add(ep, task_text(ep.record.get("task")))
-        writer.data.close()
-        _write_meta(pa, pq, tmp, cfg, writer)
+        with naming(out):                  # a full disk names the export, not just [Errno 28]
+            writer = _EpisodeWriter(pa, pq, tmp, features, cameras, fps, cfg.sensor_history)
+            for ep in tqdm(ds.episodes, desc="export", unit="episode", disable=not cfg.progress):
+                writer.add(ep, task_text(ep.record.get("task")))
+            writer.data.close()
+            _write_meta(pa, pq, tmp, cfg, writer)
         if out.exists():
             old = out.parent / f".{out.name}.old-{os.getpid()}"
             os.replace(out, old)

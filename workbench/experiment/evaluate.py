@@ -186,9 +186,16 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     size = int(policy.meta["render"]["image_size"])
     limit = task.max_steps(WorldConfig().control_hz)
     writer = None
-    if cfg.record is not None:
-        writer = DatasetWriter(cfg.record, {"task": cfg.task, "seed": seeds[0], "image_size": size,
-                                            "image_format": policy.meta["render"]["image_format"]})
+    if cfg.record is not None:               # a recording folder: one policy, one setting, each seed once
+        writer = DatasetWriter(cfg.record, {
+            "task": cfg.task, "seed": seeds[0], "image_size": size, "image_format": policy.meta["render"]["image_format"],
+            "recorded_by": "eval", "policy": str(Path(cfg.policy).resolve()), "policy_epochs": policy.meta["epochs_done"],
+            "max_steps": min(cfg.max_steps or limit, limit), "action_steps": cfg.action_steps or policy.config.action_steps})
+        try:
+            writer.require_new_seeds(seeds)
+        except WorkbenchError:
+            writer.close()
+            raise
     out = Path(cfg.out) if cfg.out is not None else Path(cfg.policy)
     out.mkdir(parents=True, exist_ok=True)
     logger = None

@@ -155,21 +155,36 @@ def analyze(encoders: Path, data: Path, holdout: Path | None = None, out: Path |
                       "untrained": retrieval(untrained, ds, held)},
     }
     if holdout is not None:
-        result["holdout"] = _holdout(enc, app, feats["embedding"], Path(holdout))
+        result["holdout"] = _holdout(enc, app, feats["embedding"], Path(holdout), ds, notes)
     if out is not None:
         Path(out).parent.mkdir(parents=True, exist_ok=True)
         atomic_write_json(Path(out), result)
     return result
 
 
-def _holdout(enc: Encoders, demo_app: Approach, demo_emb: np.ndarray, holdout: Path) -> dict:
+def _holdout(enc: Encoders, demo_app: Approach, demo_emb: np.ndarray, holdout: Path, demos: Dataset,
+             notes: list[str]) -> dict:
+    """The demonstration-fitted regressor on other recordings. Unlike things are refused (another
+    task) or noted (not policy executions, other image sizes, which the probe does not read)."""
     hds = load_dataset(holdout, images=False, expect_channels=CHANNELS)
     if not enc.config.relative:
         raise WorkbenchError(f"--holdout needs encoders trained on zero-pointed counts; {enc.run} was not")
+    task, demo_task = dataset_task(hds), dataset_task(demos)
+    if task != demo_task:
+        raise WorkbenchError(f"--holdout {holdout} holds {task} episodes, --data {demos.root} {demo_task} ones; the "
+                             "holdout probe applies a regressor to recordings of the same task")
+    devices = sorted({str(ep.record.get("device")) for ep in hds.episodes})
+    kind = "policy executions" if devices == ["policy"] else f"recordings by {', '.join(devices)}"
+    if devices != ["policy"]:
+        notes.append(f"--holdout {holdout} holds {kind}, not (only) policy executions")
+    sizes = sorted({str(ep.image_sizes) for ep in hds.episodes} | {str(ep.image_sizes) for ep in demos.episodes})
+    if len(sizes) > 1:
+        notes.append(f"--holdout {holdout} and --data differ in image size ({' vs '.join(sizes)}); the probe reads "
+                     "the fingertip streams only")
     app = approach_samples(enc, hds)
     emb = enc.encode("proximity", app.proximity)
     fitted = Ridge().fit(demo_emb, demo_app.ttc)
-    return {"data": str(holdout), "episodes": len(hds.episodes), "approach_samples": int(len(app.ttc)),
+    return {"data": str(holdout), "kind": kind, "episodes": len(hds.episodes), "approach_samples": int(len(app.ttc)),
             "r2_without_refit": r2(app.ttc, fitted.predict(emb)),
             "r2_refit": cv_r2(emb, app.ttc, app.episode)}
 
@@ -190,7 +205,7 @@ def format_rows(result: dict) -> str:
     ]
     if "holdout" in result:
         h = result["holdout"]
-        lines += ["", "Holdout (policy executions), TTC R²",
+        lines += ["", f"Holdout ({h.get('kind', 'policy executions')}), TTC R²",
                   f"without refit {fmt(h['r2_without_refit'])}   refit {fmt(h['r2_refit'])}   "
                   f"({h['episodes']} episodes)"]
     return "\n".join(lines)

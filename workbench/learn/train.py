@@ -34,6 +34,7 @@ import numpy as np
 import torch
 
 from .. import __version__
+from ..data.bag import bag_image_format
 from ..data.dataset import Dataset, load_dataset
 from ..utils.config import from_dict
 from ..utils.errors import WorkbenchError
@@ -354,11 +355,13 @@ def _dataset_task(ds: Dataset) -> str:
 
 
 def _image_format(ds: Dataset) -> str:
-    """The dataset's image codec (index.json's setting; robot bags without one: JPEG, the usual)."""
-    try:
-        return read_json(Path(ds.root) / "index.json", ("settings",))["settings"]["image_format"]
-    except (OSError, WorkbenchError, KeyError, TypeError):
-        return "jpeg"
+    """The codec of the dataset's images, read from its first bag (no summary file is trusted for
+    it): a live policy encodes its camera frames the same way before it sees them."""
+    fmt = bag_image_format(ds.episodes[0].path)
+    if fmt is None:
+        raise WorkbenchError(f"dataset {ds.root}: {ds.episodes[0].name} has no camera images; a policy needs "
+                             "the hand and front cameras")
+    return fmt
 
 
 def _check_resume(run: RunFolder, data: Path, encoders: Path | None, obs: str, preset: str, seed: int) -> dict:

@@ -50,7 +50,7 @@ class CollectConfig:
 
     def settings(self) -> dict:
         return {"task": self.task, "seed": self.seed, "image_size": self.image_size,
-                "image_format": self.image_format}
+                "image_format": self.image_format, "recorded_by": "collect"}
 
 
 def make_world(image_size: int, gui: bool = False) -> World:

@@ -85,11 +85,15 @@ class RunFolder:
         if marker is None and "config.json" not in files:
             shown = ", ".join(files[:3]) + (", ..." if len(files) > 3 else "")
             raise WorkbenchError(f"{path} is not empty ({shown}) and holds no workbench run; choose another folder")
-        if self.resume and marker and marker["verb"] == self.verb:
+        if marker and marker["verb"] != self.verb:        # --overwrite replaces a run of this verb only
+            raise WorkbenchError(f"{path} holds a {marker['verb']} run ({marker['state']}), not a {self.verb} run; "
+                                 f"a {self.verb} run (and --overwrite) needs its own folder: choose another one")
+        if self.resume and marker:
             return marker
         if self.overwrite:
             return marker
-        hint = "--overwrite to replace it" + (" or --resume to continue it" if self.resume is not None else "")
+        resumable = self.resume is not None and "config.json" in files      # a checkpoint to continue from
+        hint = "--overwrite to replace it" + (" or --resume to continue it" if resumable else "")
         held = f"a {marker['verb']} run ({marker['state']})" if marker else "a run of an earlier version"
         raise WorkbenchError(f"{path} already holds {held}; pass {hint}")
 
