@@ -1,4 +1,6 @@
 import os
+import shutil
+from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
@@ -36,4 +38,30 @@ def tiny_policy(tiny_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("policy") / "run"
     train(tiny_dataset, out, None, obs="vision+sensors", preset="quick", seed=0, epochs=2, progress=False,
           overrides=TINY)
+    return out
+
+
+@pytest.fixture
+def dataset(tiny_dataset, tmp_path) -> Path:
+    """A private copy of the 3-episode, 16 px PickCup dataset."""
+    out = tmp_path / "ds"
+    shutil.copytree(tiny_dataset, out, ignore=shutil.ignore_patterns(".cache", ".lock"))
+    return out
+
+
+@pytest.fixture(scope="session")
+def trained_run(tiny_dataset, tmp_path_factory) -> Path:
+    """A tiny PROPRA pretraining run on the tiny dataset (sizes: test_pretrain.TINY)."""
+    from test_pretrain import TINY
+
+    from workbench.learn.pretrain import pretrain
+    out = tmp_path_factory.mktemp("runs") / "propra"
+    pretrain(tiny_dataset, "propra", out, progress=False, overrides=TINY)
+    return out
+
+
+@pytest.fixture
+def run_copy(trained_run, tmp_path) -> Path:
+    out = tmp_path / "run"
+    shutil.copytree(trained_run, out)
     return out

@@ -109,8 +109,8 @@ def _cmd_info(args) -> int:
 
 
 def _cmd_export(args) -> int:
-    from .data.lerobot import ExportConfig, export_lerobot
     from .data.info import human_bytes
+    from .data.lerobot import ExportConfig, export_lerobot
     from .tasks import load_task, task_names
 
     known = set(task_names())
