@@ -113,13 +113,14 @@ def _cmd_export(args) -> int:
     from .data.lerobot import ExportConfig, export_lerobot
     from .tasks import load_task, task_names
 
-    known = set(task_names())
+    known, summaries = set(task_names()), {}
 
     def task_text(name: str | None) -> str:
-        """The task file's summary; a task name no task file holds as it is; none: said so."""
-        if name in known:
-            return load_task(name).summary
-        return name or "unspecified task (the bag has no /episode record)"
+        """The task file's summary (each file read once); a task name no task file holds as it is;
+        none: said so."""
+        if name in known and name not in summaries:
+            summaries[name] = load_task(name).summary
+        return summaries.get(name) or name or "unspecified task (the bag has no /episode record)"
 
     s = export_lerobot(ExportConfig(source=Path(args.dir), out=args.out, fps=args.fps, repo_id=args.repo_id,
                                     sensor_history=args.sensor_history, overwrite=args.overwrite), task_text)
@@ -345,7 +346,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--out", type=out_dir, required=True, help="run folder to write (new or empty)")
     tr.add_argument("--overwrite", action="store_true", help="replace the run that --out holds")
     enc = tr.add_mutually_exclusive_group()
-    enc.add_argument("--encoders", type=run_of("pretrain"), help="a `workbench pretrain` run: its sensor encoders and normaliser, fine-tuned")
+    enc.add_argument("--encoders", type=run_of("pretrain"),
+                     help="a `workbench pretrain` run: its sensor encoders and normaliser, fine-tuned")
     enc.add_argument("--no-encoders", action="store_true", help="randomly initialised sensor encoders")
     tr.add_argument("--obs", choices=["vision", "vision+sensors"], default="vision+sensors",
                     help="vision: cameras + q_t; vision+sensors: + tactile and proximity tokens (default)")
@@ -390,8 +392,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seeds", type=int_range(1), default=1,
                      help="seeds 0..N-1, each pretraining and policy (default 1; the paper: 3)")
     run.add_argument("--trials", type=int_range(1), default=20, help="rollouts per policy (default 20)")
-    run.add_argument("--data", type=dataset_dir, help="a dataset of --task to use (default: collect --episodes scripted ones into "
-                                    "OUT/data)")
+    run.add_argument("--data", type=dataset_dir,
+                     help="a dataset of --task to use (default: collect --episodes scripted ones into OUT/data)")
     run.add_argument("--episodes", type=int_range(1), help="demonstrations to collect (default 50)")
     run.add_argument("--image-size", type=int_range(*SIZE_RANGE),
                      help="camera resolution of the collected data (default 96 with --preset quick, 224 with paper)")

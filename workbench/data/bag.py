@@ -230,7 +230,8 @@ def read_bag(path: Path, images: bool = True, encoded: bool = False) -> EpisodeD
                 raise WorkbenchError(f"{where}: missing topic {topic}")
         series: dict[str, list] = {t: [] for t in TOPICS}
         try:
-            for conn, ns, raw in reader.messages(connections=[c for c in ours if images or encoded or "/camera/" not in c.topic]):
+            wanted = [c for c in ours if images or encoded or "/camera/" not in c.topic]
+            for conn, ns, raw in reader.messages(connections=wanted):
                 series[conn.topic].append((ns, TYPESTORE.deserialize_cdr(raw, conn.msgtype)))
             if not images:
                 for c in ours:

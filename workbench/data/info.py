@@ -11,14 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..utils.fsio import folder_bytes
 from .bag import TOPICS, bag_overview, bag_storage
 from .dataset import episode_layout, find_bags, load_dataset
 
 WALL_CLOCK_NS = 10**17       # log times above this (1973) are wall-clock, below simulation time
-
-
-def _bytes(path: Path) -> int:
-    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
 
 
 def _recorded_at(start_ns: int, record: dict) -> str | None:
@@ -40,7 +37,7 @@ def dataset_info(root: Path) -> dict:
             "name": ep.name, "task": ep.record.get("task"), "seed": ep.record.get("seed"),
             "device": ep.record.get("device"), "steps": ep.length, "success": ep.record.get("success"),
             "contact_onset": ep.contact_onset, "image_sizes": {c: f"{w}x{h}" for c, (h, w) in ep.image_sizes.items()},
-            "storage": bag_storage(ep.path), "bytes": _bytes(ep.path),
+            "storage": bag_storage(ep.path), "bytes": folder_bytes(ep.path),
             "recorded_at": _recorded_at(overview["start_ns"], ep.record), "note": ep.record.get("note")})
     onsets = [e["contact_onset"] for e in episodes if e["contact_onset"] is not None]
     steps = [e["steps"] for e in episodes]
@@ -53,7 +50,7 @@ def dataset_info(root: Path) -> dict:
         "contact_onset": {"episodes": len(onsets), "median": float(np.median(onsets)) if onsets else None,
                           "min": min(onsets, default=None), "max": max(onsets, default=None)},
         "layout": episode_layout(ds.episodes[0]),
-        "storage": Counter(bag_storage(b) for b in bags), "bytes": sum(_bytes(b) for b in bags),
+        "storage": Counter(bag_storage(b) for b in bags), "bytes": sum(folder_bytes(b) for b in bags),
         "other_topics": sorted(other_topics),
     }
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from ..sim.robot import ARM_JOINTS
 from ..utils.errors import WorkbenchError
-from ..utils.fsio import atomic_write_json, naming
+from ..utils.fsio import atomic_write_json, folder_bytes, naming
 from .bag import decode_image, rate_hz, read_bag
 from .dataset import load_dataset
 from .rerun_log import STATE_NAMES
@@ -298,7 +298,7 @@ def export_lerobot(cfg: ExportConfig, task_text: Callable[[str | None], str]) ->
         raise
     return {"out": str(out), "repo_id": cfg.repo_id or f"local/{out.name}", "episodes": len(writer.episodes),
             "frames": writer.total, "fps": fps, "tasks": writer.texts, "skipped": ds.skipped,
-            "bytes": sum(f.stat().st_size for f in out.rglob("*") if f.is_file())}
+            "bytes": folder_bytes(out)}
 
 
 def _write_meta(pa, pq, root: Path, cfg: ExportConfig, w: _EpisodeWriter) -> None:
@@ -337,5 +337,5 @@ def lerobot_info(root: Path) -> dict:
             "lengths": episodes["length"], "success": sum(1 for s in success if s), "success_known": sum(
                 1 for s in success if s is not None),
             "features": {k: (ft["dtype"], ft["shape"]) for k, ft in info["features"].items()},
-            "bytes": sum(f.stat().st_size for f in root.rglob("*") if f.is_file()),
+            "bytes": folder_bytes(root),
             "data_files": len(list((root / "data").glob("*/*.parquet")))}

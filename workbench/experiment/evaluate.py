@@ -188,9 +188,11 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     writer = None
     if cfg.record is not None:               # a recording folder: one policy, one setting, each seed once
         writer = DatasetWriter(cfg.record, {
-            "task": cfg.task, "seed": seeds[0], "image_size": size, "image_format": policy.meta["render"]["image_format"],
-            "recorded_by": "eval", "policy": str(Path(cfg.policy).resolve()), "policy_epochs": policy.meta["epochs_done"],
-            "max_steps": min(cfg.max_steps or limit, limit), "action_steps": cfg.action_steps or policy.config.action_steps})
+            "task": cfg.task, "seed": seeds[0], "image_size": size,
+            "image_format": policy.meta["render"]["image_format"], "recorded_by": "eval",
+            "policy": str(Path(cfg.policy).resolve()), "policy_epochs": policy.meta["epochs_done"],
+            "max_steps": min(cfg.max_steps or limit, limit),
+            "action_steps": cfg.action_steps or policy.config.action_steps})
         try:
             writer.require_new_seeds(seeds)
         except WorkbenchError:

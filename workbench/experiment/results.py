@@ -6,8 +6,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from ..learn.probes import ANALYZE_FIELDS, HOLDOUT_FIELDS
-from ..utils.fsio import atomic_write_json, atomic_write_text, check_fields, read_json
+from ..learn.probes import ANALYZE_FIELDS
+from ..utils.fsio import atomic_write_json, atomic_write_text, read_json
 from .config import CONDITIONS, RunConfig
 from .evaluate import EVAL_FIELDS
 from .paper import PAPER_SUCCESS, PAPER_SUCCESS_AVG, PAPER_TASKS, PAPER_TTC
@@ -60,8 +60,6 @@ def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: flo
             if not path.is_file():
                 continue
             r = read_json(path, ANALYZE_FIELDS)
-            if r.get("holdout") is not None:
-                check_fields(r, {"holdout": HOLDOUT_FIELDS}, str(path))
             rows.append(r)
             notes += [f"analyze {m} s{seed}: {n}" for n in r.get("notes", [])]
         if not rows:

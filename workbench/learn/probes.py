@@ -44,11 +44,11 @@ class Approach:
 # What `analyze --out` writes and `workbench run` reads back.
 STAT = (int, float, type(None))
 RETRIEVAL = {"recall_at_1": STAT, "chance": STAT, "ratio": STAT, "queries": int}
+HOLDOUT_FIELDS = {"data": str, "episodes": int, "r2_without_refit": NUMBER, "r2_refit": NUMBER}
 ANALYZE_FIELDS = {"task": (str, type(None)), "method": str, "notes": [str],
                   "ttc_r2": {"proximity_embedding": NUMBER, "tactile_embedding": NUMBER, "raw_proximity": NUMBER,
                              "untrained_encoder": NUMBER},
-                  "retrieval": {**RETRIEVAL, "untrained": RETRIEVAL}}
-HOLDOUT_FIELDS = {"data": str, "episodes": int, "r2_without_refit": NUMBER, "r2_refit": NUMBER}
+                  "retrieval": {**RETRIEVAL, "untrained": RETRIEVAL}, "?holdout": (type(None), HOLDOUT_FIELDS)}
 
 def approach_samples(enc: Encoders, ds: Dataset) -> Approach:
     prox, tac, ttc, ep_idx = [], [], [], []

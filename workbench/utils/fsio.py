@@ -39,6 +39,11 @@ def naming(path: Path) -> Iterator[None]:
         raise
 
 
+def folder_bytes(path: Path) -> int:
+    """Bytes of every file below `path` (a dataset, a bag, an export)."""
+    return sum(f.stat().st_size for f in Path(path).rglob("*") if f.is_file())
+
+
 def broken_link(path: Path) -> str | None:
     """Why `path`, a symbolic link, cannot be followed (a loop, a missing target); None if it is
     no link or a working one. (`Path.exists` says only False, and mkdir then says "File exists".)"""
