@@ -106,7 +106,10 @@ def test_analyze_knows_its_data_by_resolved_path_and_names_another_task(run_copy
     rc = main(["analyze", "--encoders", str(run_copy), "--data", os.path.relpath(tiny_dataset),
                "--out", str(tmp_path / "a.json")])
     result = read_json(tmp_path / "a.json")
-    assert rc == 0 and result["same_data"] and result["notes"] == []
+    assert rc == 0 and result["same_data"] and result["episodes_seen_by_encoder"] == 2     # 2 trained, 1 validated
+    assert result["notes"] == ["2 of the 3 episodes of --data trained the encoders: the time-to-contact R² is "
+                               "in-sample and retrieval uses the other 1; probe held-out demonstrations (other "
+                               "seeds) for held-out figures"]
     assert result["retrieval"]["episodes"] == read_json(run_copy / "config.json")["val_episodes"]
     meta = read_json(run_copy / "config.json")
     atomic_write_json(run_copy / "config.json", {**meta, "task": "pick_sponge"})

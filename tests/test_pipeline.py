@@ -15,6 +15,7 @@ from test_pretrain import TINY as TINY_PRETRAIN
 import workbench.learn.pretrain as pt
 import workbench.learn.train as tr
 from workbench.cli import main
+from workbench.data.dataset import load_dataset
 from workbench.experiment.results import mean_sd
 from workbench.utils.fsio import read_json
 from workbench.utils.runs import RunFolder
@@ -56,7 +57,7 @@ def test_run_resumes_after_ctrl_c_writes_the_tables_and_skips_what_is_done(tiny_
     results, the plots and one recording of every stage; a third run finds every stage done."""
     out, rrd = tmp_path / "run", tmp_path / "run.rrd"
     argv = ["run", "--task", "pick_cup", "--conditions", "none", "--trials", "2", "--max-steps", "30",
-            "--data", str(tiny_dataset), "--out", str(out)]
+            "--validation-trials", "1", "--data", str(tiny_dataset), "--out", str(out)]
     _interrupt_first_policy_after_epoch_1(monkeypatch)
     assert main(argv + ["--rerun-save", str(rrd)]) == 130
     lines = error_lines(capsys.readouterr().err)
@@ -70,18 +71,27 @@ def test_run_resumes_after_ctrl_c_writes_the_tables_and_skips_what_is_done(tiny_
     assert main(argv + ["--rerun-save", str(rrd)]) == 0                 # the same command resumes
     printed = capsys.readouterr().out
     r = read_json(out / "results.json")
-    assert {s["stage"]: s["status"] for s in r["stages"]} == {"train none s0": "resumed", "eval none s0": "done"}
+    assert {s["stage"]: s["status"] for s in r["stages"]} == {"train none s0": "resumed", "eval none s0": "done",
+                                                              "validate none s0": "done"}
     assert len(read_json(out / "policy" / "none_s0" / "curve.json")["epochs"]) == 2     # continued, not restarted
     assert r["task"] == "pick_cup" and r["conditions"] == ["none"] and r["seeds"] == [0] and r["epochs"] == 2
-    assert r["trials"] == 2 and r["max_steps"] == 30 and r["eval_seeds"] == [1000, 1001]
-    assert r["data"] == {"path": str(tiny_dataset.resolve()), "episodes": 3, "collected": False}
+    assert r["trials"] == 2 and r["max_steps"] == 30 and r["eval_seeds"] == [2000, 2001]   # the test range
+    assert r["eval_split"] == "test"
+    assert r["data"] == {"path": str(tiny_dataset), "episodes": 3, "collected": False, "probe": None,
+                         "probe_episodes": None}            # a --data outside the run folder: as given
     (p,) = r["policies"]
+    assert p["policy"] == "policy/none_s0" and p["rollouts"] == "rollouts/none_s0"     # relative to the run
+    assert p["validation"]["trials"] == 1 and p["validation"]["seeds"] == [1000, 1000]
+    assert read_json(out / "validation" / "none_s0" / "eval.json")["split"] == "validation"
+    lo, hi = p["wilson95_pct"]
+    assert 0 <= lo <= 100 * p["success_rate"] <= hi <= 100 and hi - lo > 50     # 2 trials: a wide interval
     assert (p["condition"], p["seed"], p["trials"], p["epochs"]) == ("none", 0, 2, 2)
     assert p["train_s"] > 0 and p["eval_s"] > 0 and p["success_rate"] == p["successes"] / 2
     assert r["success_pct"]["none"]["paper"] == {"mean": 61.7, "sd": 5.8} and r["success_pct"]["none"]["sd"] is None
     assert r["probes"] == {}
     md = (out / "results.md").read_text()
     assert "## Table II" in md and "| None (random encoders) |" in md and "61.7 ± 5.8 | 40.4 |" in md
+    assert "on the **test** range (seeds 2000..2001" in md and "pooled [95 % CI]" in md
     assert "Table I: vision only" in md and "Not run: it needs the conditions `vision` and `none`" in md
     assert "Not run: it needs a pretraining condition" in md
     assert (out / "plots" / "success.png").read_bytes()[:4] == b"\x89PNG"
@@ -95,7 +105,7 @@ def test_run_resumes_after_ctrl_c_writes_the_tables_and_skips_what_is_done(tiny_
 
     t0 = time.perf_counter()                      # a third time: every stage is found done
     assert main(argv) == 0
-    assert capsys.readouterr().out.count("done, skipped") == 2 and time.perf_counter() - t0 < 20
+    assert capsys.readouterr().out.count("done, skipped") == 3 and time.perf_counter() - t0 < 20
     assert all(s["status"] == "skipped" for s in read_json(out / "results.json")["stages"])
 
     stages = (out / "stages.json").read_text()    # run files of the wrong kind: stages.json is named ...
@@ -121,7 +131,7 @@ def test_run_end_to_end_collects_pretrains_probes_and_redoes_only_what_changed(t
     the evaluations and what depends on them."""
     out = tmp_path / "run"
     argv = ["run", "--task", "pick_cup", "--conditions", "vision,propra", "--trials", "2", "--max-steps", "60",
-            "--episodes", "3", "--image-size", "16", "--out", str(out)]
+            "--episodes", "3", "--probe-episodes", "2", "--image-size", "16", "--out", str(out)]
     _interrupt_first_policy_after_epoch_1(monkeypatch)
     assert main(argv) == 130
     assert "interrupted in train vision s0" in capsys.readouterr().err
@@ -129,7 +139,8 @@ def test_run_end_to_end_collects_pretrains_probes_and_redoes_only_what_changed(t
     capsys.readouterr()
     r = read_json(out / "results.json")
     assert {s["stage"]: s["status"] for s in r["stages"]} == {
-        "collect 3 pick_cup episodes": "skipped", "pretrain propra s0": "skipped", "train vision s0": "resumed",
+        "collect 3 pick_cup episodes": "skipped", "collect 2 held-out pick_cup episodes": "skipped",
+        "pretrain propra s0": "skipped", "train vision s0": "resumed",
         "eval vision s0": "done", "train propra s0": "done", "eval propra s0": "done", "analyze propra s0": "done"}
     assert r["data"]["episodes"] == 3 and r["data"]["collected"] and len(list((out / "data").glob("episode_*"))) == 3
     assert [(p["condition"], p["seed"]) for p in r["policies"]] == [("vision", 0), ("propra", 0)]
@@ -138,7 +149,10 @@ def test_run_end_to_end_collects_pretrains_probes_and_redoes_only_what_changed(t
                                                    "untrained_encoder"}
     holdout = r["probes"]["propra"]["holdout"]             # the PROPRA rollouts, if any reached contact
     assert holdout["episodes"] == [2] if holdout else any("holdout probe skipped" in n for n in r["notes"])
-    assert read_json(out / "analyze" / "propra_s0.json")["pipeline"]["holdout"]["episodes"] == 2
+    analyzed = read_json(out / "analyze" / "propra_s0.json")
+    assert analyzed["pipeline"]["holdout"]["episodes"] == 2 and analyzed["episodes_seen_by_encoder"] == 0
+    probe = load_dataset(out / "probe_data", images=False)             # held out: the probe seed range
+    assert [e.record["seed"] for e in probe.episodes] == [3000, 3001] and r["data"]["probe"] == "probe_data"
     md = (out / "results.md").read_text()
     for heading in ("## Table II", "## Table III", "## Retrieval", "## Holdout", "## Policies"):
         assert heading in md, heading

@@ -8,7 +8,8 @@ import torch
 from safetensors.torch import load_file
 
 from workbench.cli import main
-from workbench.learn.policy import PRESETS, DecoderBlock, DiffusionPolicy, PolicyShapes, schedulers
+from workbench.learn.policy import (PRESETS, DecoderBlock, DiffusionPolicy, PolicyShapes, ddim_sample, ddim_walk,
+                                    schedulers)
 from workbench.learn.train import PolicyData, load_policy, train
 from workbench.utils.errors import WorkbenchError
 
@@ -27,6 +28,30 @@ def test_ddim_samples_start_at_the_noisiest_training_step():
     ddpm, ddim = schedulers(PRESETS["paper"])
     assert ddpm.config.num_train_timesteps == 100 and ddpm.config.beta_schedule == "squaredcos_cap_v2"
     assert ddim.timesteps.tolist()[0] == 99 and len(ddim.timesteps) == 8
+
+
+def test_ddim_walk_lands_on_every_timestep_of_its_list():
+    """Each update steps to the next timestep in the list (the last to the clean sample), and with
+    the true noise the walk stays on the forward process's line, so it returns x0 exactly."""
+    _, ddim = schedulers(PRESETS["quick"])
+    walk = ddim_walk(ddim)
+    ts = [t for t, _, _ in walk]
+    assert ts == [99, 87, 74, 61, 49, 37, 24, 11]
+    alphas = ddim.alphas_cumprod
+    for (t, a_t, a_next), t_next in zip(walk, ts[1:] + [None]):
+        assert a_t == pytest.approx(float(alphas[t]))
+        assert a_next == (1.0 if t_next is None else pytest.approx(float(alphas[t_next])))
+    x0 = torch.linspace(-0.9, 0.9, 16 * 7, dtype=torch.float64).reshape(1, 16, 7)
+    eps = torch.randn(1, 16, 7, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
+    a99 = float(alphas[99])
+    x = a99 ** 0.5 * x0 + (1 - a99) ** 0.5 * eps
+    seen = []
+    out = ddim_sample(lambda x, t: (seen.append(t), eps)[1], x, ddim)
+    assert seen == ts and torch.allclose(out, x0, atol=1e-9)
+    y = x.clone()                 # diffusers' own step, back by 100 // 8 = 12, lands beside 74, 61, 37, 24
+    for t in ddim.timesteps:
+        y = ddim.step(eps, t, y).prev_sample
+    assert (y - x0).abs().max() > 0.1
 
 
 def test_actions_normalise_to_the_unit_interval_and_back():

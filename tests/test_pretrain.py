@@ -14,7 +14,7 @@ from workbench.learn.probes import Ridge, cv_r2, r2
 from workbench.learn.samples import anchor_vector, split_episodes
 from workbench.utils.errors import WorkbenchError
 
-TINY = {"epochs": 2, "image_epochs": 1, "batch": 32, "d_model": 16, "layers": 1, "heads": 2, "ff": 32,
+TINY = {"epochs": 2, "batch": 32, "d_model": 16, "layers": 1, "heads": 2, "ff": 32,
         "embed": 32, "image_size": 16, "val_fraction": 0.34}
 
 
@@ -117,7 +117,8 @@ def test_anchor_pads_with_the_last_action():
     state = np.zeros((12, 8))
     action = np.arange(12)[:, None] * np.ones((1, 7))
     h = anchor_vector(state, action, t=5, horizon=3, action_stride=5)
-    assert h.shape == (8 + 21,) and h[8] == 5 and h[15] == 10 and h[22] == 11
+    assert h.shape == (11 + 21,) and h[11] == 5 and h[18] == 10 and h[25] == 11
+    np.testing.assert_array_equal(h[3:9], [1, 0, 0, 0, 1, 0])      # no rotation: the identity's two columns
 
 
 def test_zero_point_removes_the_per_episode_resting_offset(tiny_dataset):
@@ -170,12 +171,12 @@ def test_resnet_loads_torchvision_style_weights(tmp_path):
 def test_tiny_pretrain_and_analyze_end_to_end(tiny_dataset, tmp_path, method, capsys):
     summary = pretrain(tiny_dataset, method, tmp_path / "run", preset="quick", seed=0, progress=False,
                        overrides=TINY)
-    assert summary["epochs"] == TINY["epochs" if method == "propra" else "image_epochs"]
+    assert summary["epochs"] == TINY["epochs"]
     assert np.isfinite(summary["best_val_loss"]) and summary["load_share"] < 0.5
     for name in ("encoders.safetensors", "config.json", "normalizer.json", "curve.json", "curve.png"):
         assert (tmp_path / "run" / name).is_file()
     meta = json.loads((tmp_path / "run" / "config.json").read_text())
-    assert meta["method"] == method and len(meta["val_episodes"]) == 1 and meta["anchor_dim"] == 78
+    assert meta["method"] == method and len(meta["val_episodes"]) == 1 and meta["anchor_dim"] == 81
     enc = load_encoders(tmp_path / "run")
     assert enc.encode("proximity", np.full((4, 50, 6), 200.0, np.float32)).shape == (4, 32)
     out = tmp_path / "analysis.json"

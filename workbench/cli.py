@@ -137,7 +137,7 @@ def _cmd_pretrain(args) -> int:
 
     if args.rerun:
         require_viewer()
-    overrides = {"epochs": args.epochs, "image_epochs": args.epochs} if args.epochs is not None else {}
+    overrides = {"epochs": args.epochs} if args.epochs is not None else {}
     s = pretrain(Path(args.data), args.method, args.out, preset=args.preset, seed=args.seed,
                  image_weights=Path(args.image_weights) if args.image_weights else None, rerun=args.rerun,
                  rerun_save=args.rerun_save, overrides=overrides, overwrite=args.overwrite)
@@ -185,12 +185,14 @@ def _cmd_train(args) -> int:
 
 def _cmd_eval(args) -> int:
     from .experiment.evaluate import EvalConfig, below_floor, evaluate, write_junit
+    from .experiment.statistics import wilson_interval
+    from .tasks.seeds import describe
     from .utils.display import require_viewer
 
     if args.rerun:
         require_viewer()
     cfg = EvalConfig(policy=Path(args.policy), task=args.task, trials=args.trials, seed=args.seed,
-                     workers=args.workers, record=args.record, out=args.out, action_steps=args.action_steps,
+                     split=args.split, workers=args.workers, record=args.record, out=args.out, action_steps=args.action_steps,
                      max_steps=args.max_steps, rerun=args.rerun, rerun_save=args.rerun_save)
     r = evaluate(cfg)
     rows = [{"seed": t["seed"], "success": "yes" if t["success"] else "no", "steps": t["steps"],
@@ -200,8 +202,9 @@ def _cmd_eval(args) -> int:
     if args.junit:                          # written before it is announced
         write_junit(args.junit, r, args.min_success)
     _print_table(rows)
-    print(f"{r['task']}: {r['successes']}/{r['trials']} successful ({100 * r['success_rate']:.0f} %), seeds "
-          f"{r['seeds'][0]}..{r['seeds'][1]}, inference median {r['inference_ms_median']:.1f} ms / p95 "
+    lo, hi = wilson_interval(r["successes"], r["trials"])
+    print(f"{r['task']}: {r['successes']}/{r['trials']} successful ({100 * r['success_rate']:.0f} %, 95 % CI "
+          f"{100 * lo:.0f}–{100 * hi:.0f} %), {describe(list(range(r['seeds'][0], r['seeds'][1] + 1)))}, inference median {r['inference_ms_median']:.1f} ms / p95 "
           f"{r['inference_ms_p95']:.1f} ms per chunk; wrote {Path(args.out or args.policy) / 'eval.json'}"
           + (f" and {args.junit}" if args.junit else ""))
     short = below_floor(r, args.min_success)
@@ -251,14 +254,16 @@ def _cmd_bench(args) -> int:
 
 def _cmd_run(args) -> int:
     from .experiment.config import RunConfig, RunInterrupted
-    from .experiment.results import summary_lines
+    from .experiment.report import summary_lines
     from .experiment.run import run_experiment
     from .utils.display import require_viewer
 
     if args.rerun:
         require_viewer()
     cfg = RunConfig(task=args.task, out=args.out, preset=args.preset, conditions=args.conditions, seeds=args.seeds,
-                    trials=args.trials, data=Path(args.data) if args.data else None, episodes=args.episodes,
+                    trials=args.trials, validation_trials=args.validation_trials,
+                    probe_episodes=args.probe_episodes,
+                    image_weights=Path(args.image_weights) if args.image_weights else None, data=Path(args.data) if args.data else None, episodes=args.episodes,
                     image_size=args.image_size, epochs=args.epochs, pretrain_epochs=args.pretrain_epochs,
                     max_steps=args.max_steps, workers=args.workers, rerun=args.rerun, rerun_save=args.rerun_save)
     try:
@@ -362,7 +367,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy", type=run_of("train"), required=True, help="a `workbench train` run folder")
     ev.add_argument("--task", type=task_name, required=True, help="task name (the policy's own)")
     ev.add_argument("--trials", type=int_range(1), required=True, help="rollouts, one seed each")
-    ev.add_argument("--seed", type=seed_int, help="first trial seed (default: past the training seeds, at least 1000)")
+    ev.add_argument("--split", choices=["validation", "test"], default="validation",
+                    help="the protocol's seed range the trials come from: validation (1000-1999, for every "
+                         "design and tuning decision; default) or test (2000-2999, for reported numbers)")
+    ev.add_argument("--seed", type=seed_int, help="first trial seed (default: the start of --split's range)")
     ev.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=1,
                     help="parallel processes (results identical to serial)")
     ev.add_argument("--record", type=out_dir, help="write each rollout as an episode bag into this dataset folder")
@@ -380,7 +388,7 @@ def build_parser() -> argparse.ArgumentParser:
     ana.add_argument("--data", type=dataset_dir, required=True, help="demonstration dataset folder")
     ana.add_argument("--holdout", type=dataset_dir, help="recordings of policy execution, probed without refitting")
     ana.add_argument("--out", type=out_file, required=True, help="JSON file to write")
-    from .experiment.config import ORDER, parse_conditions
+    from .experiment.config import ORDER, PROBE_EPISODES, TRIALS, parse_conditions
     run = sub.add_parser("run", help="collect, pretrain, train and evaluate every condition for a task; the "
                                      "paper's tables (resumable)")
     run.add_argument("--task", type=task_name, required=True, help="task name (see `workbench tasks`)")
@@ -391,7 +399,16 @@ def build_parser() -> argparse.ArgumentParser:
                      help=f"comma-separated, of: {', '.join(ORDER)} (default propra)")
     run.add_argument("--seeds", type=int_range(1), default=1,
                      help="seeds 0..N-1, each pretraining and policy (default 1; the paper: 3)")
-    run.add_argument("--trials", type=int_range(1), default=20, help="rollouts per policy (default 20)")
+    run.add_argument("--trials", type=int_range(1), default=TRIALS,
+                     help=f"rollouts per policy on the test range, seeds 2000.. (default {TRIALS}: resolves a "
+                          "20-point paired difference with 80 %% power)")
+    run.add_argument("--validation-trials", type=int_range(0), default=0,
+                     help="also this many rollouts per policy on the validation range, seeds 1000.. (default 0)")
+    run.add_argument("--probe-episodes", type=int_range(2), default=PROBE_EPISODES,
+                     help=f"held-out demonstrations (seeds 3000..) the probes are fitted and scored on "
+                          f"(default {PROBE_EPISODES})")
+    run.add_argument("--image-weights",
+                     help="ImageNet ResNet-18 weights for the image-anchor conditions (default: random init)")
     run.add_argument("--data", type=dataset_dir,
                      help="a dataset of --task to use (default: collect --episodes scripted ones into OUT/data)")
     run.add_argument("--episodes", type=int_range(1), help="demonstrations to collect (default 50)")

@@ -25,6 +25,7 @@ import torch
 
 from ..data.bag import decode_image, encode_image
 from ..data.dataset import resize_images
+from ..data.state import state_features
 from ..learn.samples import ZERO_POINT_SAMPLES
 from ..sim.sensors import SampleBuffer
 from ..sim.world import GRIPPER_MAX, JointCommand, Observation
@@ -74,7 +75,7 @@ class PolicyDevice(Device):
         for cam in self.cfg.cameras:
             rgb = decode_image(encode_image(obs.images[cam], self.image_format))
             images[cam] = torch.from_numpy(resize_images(rgb[None], self.cfg.image_size).copy())
-        out = {"images": images, "state": torch.from_numpy(np.asarray(obs.state, np.float32))[None],
+        out = {"images": images, "state": torch.from_numpy(state_features(obs.state))[None],
                "joints": torch.from_numpy(np.asarray(obs.joints, np.float32))[None]}
         for m in self.channels:
             h = self.buffers[m].history(self.history).astype(np.float32)

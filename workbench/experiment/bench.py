@@ -182,19 +182,21 @@ def _policy_figures(args: tuple[str, int, int]) -> list[dict]:
     import torch
 
     from ..learn.policy import PRESETS, DiffusionPolicy, PolicyShapes
+    from ..data.state import STATE_DIM
     from ..learn.pretrain import PRESETS as PRETRAIN
 
     preset, predictions, train_steps = args
     cfg = PRESETS[preset]
     sensors = PRETRAIN[cfg.sensor_preset]
     torch.manual_seed(0)
-    model = DiffusionPolicy(cfg, PolicyShapes(8, 7, {m: sensors.sensor_encoder(m) for m in ("tactile", "proximity")}))
+    model = DiffusionPolicy(cfg, PolicyShapes(STATE_DIM, 7, {m: sensors.sensor_encoder(m)
+                                                             for m in ("tactile", "proximity")}))
     params = sum(p.numel() for p in model.parameters())
 
     def obs(b: int) -> dict:
         s = cfg.image_size
         return {"images": {c: torch.randint(0, 255, (b, s, s, 3), dtype=torch.uint8) for c in cfg.cameras},
-                "state": torch.randn(b, 8), "tactile": torch.randn(b, sensors.history, 3),
+                "state": torch.randn(b, STATE_DIM), "joints": torch.randn(b, 8), "tactile": torch.randn(b, sensors.history, 3),
                 "proximity": torch.randn(b, sensors.history, 6)}
 
     threads = torch.get_num_threads()

@@ -11,8 +11,9 @@ Conditions are configs of the same stages, not code paths:
 
 Seeds: seed s seeds the whole row — the pretraining run whose encoders the policy fine-tunes (the
 paper's three pretraining seeds pair with its three policy seeds) and the policy's weights and
-batches. Shared by every row: the demonstrations (one dataset) and the evaluation placements (the
-same unseen seeds for every policy, so conditions are compared on the same trials).
+batches. Shared by every row: the demonstrations (one dataset), the held-out probe demonstrations
+and the evaluation placements (the same test-range seeds for every policy, so conditions are
+compared pairwise on the same trials; `tasks.seeds` lists the protocol's ranges).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from pathlib import Path
 from ..utils.errors import WorkbenchError
 
 ORDER = ("vision", "none", "image", "image-pair", "propra")      # the paper's order, tables and plots
+TRIALS = 100             # per policy: a 20-point paired difference (80 % vs 60 %) resolved with 80 % power
+PROBE_EPISODES = 20      # held-out demonstrations the probes are fitted and scored on
 
 
 @dataclass(frozen=True)
@@ -60,7 +63,10 @@ class RunConfig:
     preset: str = "quick"
     conditions: tuple[str, ...] = ("propra",)
     seeds: int = 1                          # seeds 0 .. seeds-1
-    trials: int = 20
+    trials: int = TRIALS                    # test-range rollouts per policy
+    validation_trials: int = 0              # validation-range rollouts per policy (not in the tables)
+    probe_episodes: int = PROBE_EPISODES    # held-out demonstrations (probe range) for `analyze`
+    image_weights: Path | None = None       # ImageNet ResNet-18 weights for the image anchors (None: random)
     data: Path | None = None                # None: collect `episodes` scripted demonstrations into out/data
     episodes: int | None = None             # when collecting (default 50)
     image_size: int | None = None           # when collecting (default 96 for quick, 224 for paper)
@@ -84,6 +90,13 @@ class RunConfig:
             flag = "--episodes" if self.episodes is not None else "--image-size"
             raise WorkbenchError(f"{flag} applies when `workbench run` collects the demonstrations; "
                                  f"--data {self.data} is used as it is")
+
+    def label(self, condition: str) -> str:
+        """The table row's name; an image anchor's says how its ResNet-18 started."""
+        text = CONDITIONS[condition].label
+        if CONDITIONS[condition].method in ("image", "image-pair"):
+            text += " (ImageNet init)" if self.image_weights else " (random init)"
+        return text
 
     @property
     def seed_list(self) -> list[int]:

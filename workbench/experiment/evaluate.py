@@ -1,6 +1,7 @@
 """`workbench eval`: headless rollouts of a trained policy in the simulated cell.
 
-    for each trial seed s (disjoint from the training data's seeds):
+    for each trial seed s (disjoint from the training data's seeds; by default the protocol's
+    validation range, `--split test` for reported numbers, see `tasks.seeds`):
         reset(s) ─► PolicyDevice ─► World.step ... until success has held 1 s or the time limit
                  └► optionally recorded as an episode bag (device "policy"), logged to Rerun
 
@@ -26,6 +27,7 @@ from ..record.episode import EpisodeLoop
 from ..sim.phases import contact_onset, phase_labels
 from ..sim.world import WorldConfig
 from ..tasks import load_task
+from ..tasks.seeds import SPLITS, splits_of
 from ..utils.errors import WorkbenchError
 from ..utils.fsio import NUMBER, atomic_write_bytes, atomic_write_json
 from ..utils.workers import worker_pool
@@ -38,7 +40,8 @@ class EvalConfig:
     policy: Path
     task: str
     trials: int = 20
-    seed: int | None = None              # first trial seed; None: just past the training seeds (at least 1000)
+    seed: int | None = None              # first trial seed; None: the start of `split`'s range
+    split: str = "validation"            # the protocol's range the default seeds come from (tasks.seeds)
     workers: int = 1
     record: Path | None = None
     out: Path | None = None              # eval.json goes here (default: the policy's run folder)
@@ -52,18 +55,20 @@ class EvalConfig:
             raise WorkbenchError(f"--trials must be at least 1, got {self.trials}")
         if self.workers < 1:
             raise WorkbenchError(f"--workers must be at least 1, got {self.workers}")
+        if self.split not in ("validation", "test"):
+            raise WorkbenchError(f"--split must be validation or test, got {self.split!r}")
         if self.max_steps is not None and self.max_steps < 1:
             raise WorkbenchError(f"--max-steps must be at least 1, got {self.max_steps}")
 
 
 # eval.json, as `evaluate` writes it and `workbench run` reads it back.
 EVAL_FIELDS = {"task": str, "trials": int, "successes": int, "success_rate": NUMBER, "policy": str,
-               "epochs": (int, type(None)), "max_steps": int, "seeds": [int], "wall_s": NUMBER,
+               "epochs": (int, type(None)), "max_steps": int, "seeds": [int], "split": str, "wall_s": NUMBER,
                "per_trial": [{"seed": int, "success": bool}]}
 
 
 def trial_seeds(cfg: EvalConfig, train_seeds: set[int]) -> list[int]:
-    first = cfg.seed if cfg.seed is not None else max(1000, max(train_seeds, default=-1) + 1)
+    first = cfg.seed if cfg.seed is not None else SPLITS[cfg.split].start
     seeds = list(range(first, first + cfg.trials))
     overlap = sorted(train_seeds.intersection(seeds))
     if overlap:
@@ -247,7 +252,8 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
         "success_rate": round(successes / len(rows), 4), "policy": str(Path(cfg.policy).resolve()),
         "policy_obs": policy.meta["obs"], "epochs": policy.meta["epochs_done"],
         "action_steps": cfg.action_steps or policy.config.action_steps, "horizon": policy.config.horizon,
-        "max_steps": min(cfg.max_steps or limit, limit), "seeds": [seeds[0], seeds[-1]], "workers": cfg.workers,
+        "max_steps": min(cfg.max_steps or limit, limit), "seeds": [seeds[0], seeds[-1]], "split": splits_of(seeds),
+        "workers": cfg.workers,
         "wall_s": round(time.perf_counter() - start, 1),
         "inference_ms_median": round(float(np.median(inference)), 2),
         "inference_ms_p95": round(float(np.percentile(inference, 95)), 2),

@@ -2,9 +2,11 @@
 
     run.json                        the run marker: verb "run", state, task, settings
     data/                           the collected dataset (absent with --data)
+    probe_data/                     held-out demonstrations (probe seed range) the probes use
     pretrain/<method>_s<seed>/      `workbench pretrain` runs
     policy/<condition>_s<seed>/     `workbench train` runs, each with its eval.json
-    rollouts/<condition>_s<seed>/   the evaluation rollouts as episode bags (`eval --record`)
+    rollouts/<condition>_s<seed>/   the test-range rollouts as episode bags (`eval --record`)
+    validation/<condition>_s<seed>/ eval.json of the validation-range rollouts (--validation-trials)
     analyze/<method>_s<seed>.json   `workbench analyze` of each pretraining run
     stages.json                     seconds spent in each stage (summed over resumed attempts)
     results.json, results.md        the tables; plots/success.png, plots/probes.png
@@ -29,6 +31,10 @@ class Layout:
     out: Path
     data: Path
 
+    @property
+    def probe_data(self) -> Path:
+        return self.out / "probe_data"
+
     def pretrain(self, method: str, seed: int) -> Path:
         return self.out / "pretrain" / run_key(method, seed)
 
@@ -37,6 +43,9 @@ class Layout:
 
     def rollouts(self, condition: str, seed: int) -> Path:
         return self.out / "rollouts" / run_key(condition, seed)
+
+    def validation(self, condition: str, seed: int) -> Path:
+        return self.out / "validation" / run_key(condition, seed)
 
     def analyze(self, method: str, seed: int) -> Path:
         return self.out / "analyze" / f"{run_key(method, seed)}.json"

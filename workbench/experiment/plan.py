@@ -1,11 +1,14 @@
 """`workbench run`'s plan: the stages of the paper's experiment (section VI), each marked done,
 to run, to resume or to redo from what --out already holds.
 
-    collect   50 scripted demonstrations into DIR/data (unless --data)
+    collect   50 scripted demonstrations into DIR/data (unless --data); --probe-episodes held-out
+      │       ones (probe seed range) into DIR/probe_data
       └► pretrain  one run per pretraining method the conditions need, per seed
            └► train  one policy per condition and seed
-                └► eval  --trials rollouts of each policy, recorded as episode bags
-                     └► analyze  each pretraining run on the demonstrations, the PROPRA rollouts as holdout
+                └► eval  --trials test-range rollouts of each policy, recorded as episode bags
+                     │   (+ --validation-trials validation-range ones, not recorded)
+                     └► analyze  each pretraining run on the held-out demonstrations, the PROPRA
+                                 rollouts as holdout
                           └► results.json, results.md (Tables I-III, retrieval, holdout), plots/*.png
 
 Resuming: a stage is done when its output says so — a pretrain or train run folder whose run.json
@@ -67,9 +70,8 @@ class RunPlan:
         self.limit = self.task.max_steps(WorldConfig().control_hz)
         self.policy_epochs = cfg.epochs or tr.PRESETS[cfg.preset].epochs
         pcfg = pt.PRESETS[cfg.preset]
-        self.pretrain_overrides = ({"epochs": cfg.pretrain_epochs, "image_epochs": cfg.pretrain_epochs}
-                                   if cfg.pretrain_epochs else {})
-        self.pretrain_epochs = {m: cfg.pretrain_epochs or pcfg.epochs_for(m) for m in pt.METHODS if m != "none"}
+        self.pretrain_overrides = {"epochs": cfg.pretrain_epochs} if cfg.pretrain_epochs else {}
+        self.pretrain_epochs = {m: cfg.pretrain_epochs or pcfg.epochs for m in pt.METHODS if m != "none"}
         self.collecting = cfg.data is None
         self.episodes = cfg.episodes or 50
         self.image_size = cfg.image_size or (96 if cfg.preset == "quick" else 224)
@@ -79,9 +81,16 @@ class RunPlan:
             "episodes": self.episodes if self.collecting else None,
             "image_size": self.image_size if self.collecting else None,
             "epochs": self.policy_epochs, "pretrain_epochs": self.pretrain_epochs,
+            "image_weights": str(Path(cfg.image_weights).resolve()) if cfg.image_weights else None,
         }
         self._check_out()
         self.data_episodes = self.episodes if self.collecting else self._check_data()
+        if cfg.image_weights is not None:
+            if not any(m in pt.IMAGE_METHODS for m in cfg.methods):
+                raise WorkbenchError(f"--image-weights applies to the image-anchor conditions "
+                                     f"({', '.join(pt.IMAGE_METHODS)}); --conditions has none of them")
+            from ..learn.encoders import read_resnet18_weights
+            read_resnet18_weights(Path(cfg.image_weights))          # a file that is no state dict: refused now
         self.run = RunFolder(cfg.out, "run", resume=True, info={"task": cfg.task, "settings": self.settings})
         self.notes: list[str] = []
         self.stages = self._plan()
@@ -133,6 +142,14 @@ class RunPlan:
                             COST["collect_episode"] * missing / cfg.workers, "skip" if not missing else "run")
             stages.append(collect)
         base = [collect] if collect else []
+        probe = None
+        if cfg.methods:                    # held-out demonstrations for the probes
+            rows = index_rows(lay.probe_data) or []
+            missing = max(0, cfg.probe_episodes - len(rows))
+            probe = Stage("collect", f"collect {cfg.probe_episodes} held-out {cfg.task} episodes",
+                          COST["collect_episode"] * missing / cfg.workers, "skip" if not missing else "run",
+                          subject="probe")
+            stages.append(probe)
         pretrain = {}
         for seed in cfg.seed_list:
             for m in cfg.methods:
@@ -160,12 +177,18 @@ class RunPlan:
                     "redo" if (folder / "eval.json").exists() or lay.rollouts(c, seed).exists() else "run")
                 evals[c, seed] = e
                 stages += [t, e]
+                if cfg.validation_trials:
+                    v = Stage("eval", f"validate {c} s{seed}", e.weight * cfg.validation_trials / cfg.trials,
+                              subject=c, seed=seed, deps=[t])
+                    v.status = "skip" if self._eval_done(c, seed, validation=True) and _all_skipped(v.deps) else (
+                        "redo" if lay.validation(c, seed).exists() else "run")
+                    stages.append(v)
         for seed in cfg.seed_list:
             for m in cfg.methods:
                 holdout = lay.holdout(m, seed, cfg.ordered)
                 c = "propra" if "propra" in cfg.conditions else m
                 a = Stage("analyze", f"analyze {m} s{seed}", COST["analyze"], subject=m, seed=seed,
-                          deps=[pretrain[m, seed], evals[c, seed]])
+                          deps=[pretrain[m, seed], evals[c, seed], probe])
                 a.status = "skip" if self._analyze_done(m, seed, holdout) and _all_skipped(a.deps) else "run"
                 stages.append(a)
         return stages
@@ -182,18 +205,24 @@ class RunPlan:
             return "resume"
         return "redo"
 
-    def _eval_expected(self, seed_condition: tuple[str, int]) -> dict:
-        c, seed = seed_condition
+    def eval_report(self, c: str, seed: int, validation: bool = False) -> Path:
+        return (self.layout.validation(c, seed) if validation else self.layout.policy(c, seed)) / "eval.json"
+
+    def _eval_expected(self, c: str, seed: int, validation: bool) -> dict:
         meta = read_or_none(self.layout.policy(c, seed) / "config.json", {"epochs_done": int}) or {}
-        return {"trials": self.cfg.trials, "max_steps": min(self.cfg.max_steps or self.limit, self.limit),
+        return {"trials": self.cfg.validation_trials if validation else self.cfg.trials,
+                "split": "validation" if validation else "test",
+                "max_steps": min(self.cfg.max_steps or self.limit, self.limit),
                 "epochs": meta.get("epochs_done"),
                 "policy": str(self.layout.policy(c, seed).resolve())}
 
-    def _eval_done(self, c: str, seed: int) -> bool:
-        report = read_or_none(self.layout.policy(c, seed) / "eval.json", EVAL_FIELDS)
+    def _eval_done(self, c: str, seed: int, validation: bool = False) -> bool:
+        report = read_or_none(self.eval_report(c, seed, validation), EVAL_FIELDS)
         if report is None:
             return False
-        expected = self._eval_expected((c, seed))
+        expected = self._eval_expected(c, seed, validation)
+        if validation:
+            return all(report.get(k) == v for k, v in expected.items())
         rows = index_rows(self.layout.rollouts(c, seed))
         return all(report.get(k) == v for k, v in expected.items()) and rows is not None and len(rows) == len(
             report.get("per_trial", ())) == self.cfg.trials
@@ -205,7 +234,8 @@ class RunPlan:
 
     def _analyze_done(self, method: str, seed: int, holdout: Path) -> bool:
         result = read_or_none(self.layout.analyze(method, seed), {**ANALYZE_FIELDS, "pipeline": {"holdout": dict}})
-        return result is not None and result.get("pipeline", {}).get("holdout") == self.holdout_spec(holdout)
+        return result is not None and result.get("pipeline", {}) == {
+            "holdout": self.holdout_spec(holdout), "data": self.holdout_spec(self.layout.probe_data)}
 
 def _all_skipped(stages: list[Stage]) -> bool:
     return all(s.status == "skip" for s in stages)

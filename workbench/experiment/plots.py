@@ -8,8 +8,8 @@ from ..utils.fsio import atomic_savefig
 
 
 def plot_results(out: Path, r: dict) -> list[Path]:
-    """plots/success.png (success bars, SD error bars, seeds as dots, the paper's value as a
-    marker) and, with probes, plots/probes.png (TTC R², retrieval / chance, holdout R²)."""
+    """plots/success.png (success pooled over seeds with its Wilson 95 % interval, seeds as dots,
+    the paper's value as a marker) and, with probes, plots/probes.png (TTC R², retrieval / chance, holdout R²)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -18,11 +18,16 @@ def plot_results(out: Path, r: dict) -> list[Path]:
     plots.mkdir(parents=True, exist_ok=True)
     written = []
 
-    def bars(ax, labels, stats, paper=None, ylabel="", chance=None):
+    def bars(ax, labels, stats, paper=None, ylabel="", chance=None, intervals=None):
         x = range(len(labels))
         means = [st["mean"] if st and st["mean"] is not None else 0.0 for st in stats]
-        errs = [st["sd"] if st and st.get("sd") is not None else 0.0 for st in stats]
-        ax.bar(x, means, yerr=errs, capsize=4, color="#4c78a8", label="ours (mean ± SD)")
+        if intervals is not None:               # [lo, hi] around the pooled value
+            heights = [st["pooled"]["pct"] for st in stats]
+            errs = [[h - lo for h, (lo, _) in zip(heights, intervals)], [hi - h for h, (_, hi) in zip(heights, intervals)]]
+            ax.bar(x, heights, yerr=errs, capsize=4, color="#4c78a8", label="ours, pooled (Wilson 95 %)")
+        else:
+            errs = [st["sd"] if st and st.get("sd") is not None else 0.0 for st in stats]
+            ax.bar(x, means, yerr=errs, capsize=4, color="#4c78a8", label="ours (mean ± SD)")
         for i, st in enumerate(stats):
             if st:
                 ax.scatter([i] * len(st["per_seed"]), st["per_seed"], color="black", s=12, zorder=3)
@@ -39,9 +44,10 @@ def plot_results(out: Path, r: dict) -> list[Path]:
     conds = list(s)
     fig, ax = plt.subplots(figsize=(1.2 * len(conds) + 2.5, 3.6))
     bars(ax, [s[c]["label"] for c in conds], [s[c] for c in conds],
-         [s[c]["paper"]["mean"] if s[c]["paper"] else None for c in conds], "success [%]")
+         [s[c]["paper"]["mean"] if s[c]["paper"] else None for c in conds], "success [%]",
+         intervals=[s[c]["pooled"]["wilson95_pct"] for c in conds])
     ax.set_ylim(0, 100)
-    ax.set_title(f"{r['task']}: success over {r['trials']} rollouts per policy")
+    ax.set_title(f"{r['task']}: success, {r['trials']} {r['eval_split']}-range rollouts per policy")
     ax.legend(fontsize=8)
     fig.tight_layout()
     atomic_savefig(plots / "success.png", fig, dpi=100)

@@ -22,15 +22,22 @@ def execute(plan: RunPlan, stage: Stage) -> None:
 
 def _collect(plan: RunPlan, stage: Stage) -> None:
     from ..record.collect import CollectConfig, collect_scripted
-    collect_scripted(CollectConfig(task=plan.cfg.task, out=plan.layout.data, episodes=plan.episodes,
-                                   image_size=plan.image_size, workers=plan.cfg.workers))
+    from ..tasks.seeds import SPLITS
+    if stage.subject == "probe":          # held-out demonstrations: the probe range, never trained on
+        cfg = CollectConfig(task=plan.cfg.task, out=plan.layout.probe_data, episodes=plan.cfg.probe_episodes,
+                            seed=SPLITS["probe"].start, image_size=plan.image_size, workers=plan.cfg.workers)
+    else:
+        cfg = CollectConfig(task=plan.cfg.task, out=plan.layout.data, episodes=plan.episodes,
+                            image_size=plan.image_size, workers=plan.cfg.workers)
+    collect_scripted(cfg)
 
 
 def _pretrain(plan: RunPlan, stage: Stage) -> None:
     from ..learn.pretrain import pretrain
     method, seed = stage.subject, stage.seed
+    weights = plan.cfg.image_weights if method in ("image", "image-pair") else None
     s = pretrain(plan.layout.data, method, plan.layout.pretrain(method, seed), preset=plan.cfg.preset,
-                 seed=seed, progress=plan.cfg.progress, overrides=plan.pretrain_overrides,
+                 seed=seed, image_weights=weights, progress=plan.cfg.progress, overrides=plan.pretrain_overrides,
                  overwrite=stage.status == "redo")
     if s["interrupted"]:
         raise KeyboardInterrupt
@@ -47,13 +54,21 @@ def _train(plan: RunPlan, stage: Stage) -> None:
 
 
 def _eval(plan: RunPlan, stage: Stage) -> None:
+    """Test-range rollouts, recorded ("eval ..."), or validation-range ones ("validate ...")."""
     from .evaluate import EvalConfig, evaluate
-    policy, rollouts = plan.layout.policy(stage.subject, stage.seed), plan.layout.rollouts(stage.subject, stage.seed)
-    (policy / "eval.json").unlink(missing_ok=True)       # a cut-short evaluation leaves neither behind
-    if rollouts.exists():
-        shutil.rmtree(rollouts)
-    evaluate(EvalConfig(policy=policy, task=plan.cfg.task, trials=plan.cfg.trials, workers=plan.cfg.workers,
-                        record=rollouts, max_steps=plan.cfg.max_steps), progress=plan.cfg.progress)
+    policy = plan.layout.policy(stage.subject, stage.seed)
+    validation = stage.name.startswith("validate")
+    if validation:
+        out, rollouts, trials = plan.layout.validation(stage.subject, stage.seed), None, plan.cfg.validation_trials
+        shutil.rmtree(out, ignore_errors=True)
+    else:
+        out, rollouts, trials = policy, plan.layout.rollouts(stage.subject, stage.seed), plan.cfg.trials
+        (policy / "eval.json").unlink(missing_ok=True)       # a cut-short evaluation leaves neither behind
+        if rollouts.exists():
+            shutil.rmtree(rollouts)
+    evaluate(EvalConfig(policy=policy, task=plan.cfg.task, trials=trials, split="validation" if validation else "test",
+                        workers=plan.cfg.workers, record=rollouts, out=out, max_steps=plan.cfg.max_steps),
+             progress=plan.cfg.progress)
 
 
 def _analyze(plan: RunPlan, stage: Stage) -> None:
@@ -63,14 +78,14 @@ def _analyze(plan: RunPlan, stage: Stage) -> None:
     spec = plan.holdout_spec(holdout)
     use = holdout if spec["in_contact"] else None       # the probe needs rollouts that reached contact
     try:
-        result = analyze(plan.layout.pretrain(method, seed), plan.layout.data, use)
+        result = analyze(plan.layout.pretrain(method, seed), plan.layout.probe_data, use)
     except WorkbenchError as e:     # the probes need what some data lacks; the success tables do not
         plan.notes.append(f"analyze {method} s{seed} not possible: {e}")
         return
     if use is None:
         result["notes"].append(f"holdout probe skipped: none of the {spec['episodes']} rollouts in "
                                f"{holdout} reached contact")
-    result["pipeline"] = {"holdout": spec}
+    result["pipeline"] = {"holdout": spec, "data": plan.holdout_spec(plan.layout.probe_data)}
     path = plan.layout.analyze(method, seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(path, result)

@@ -278,7 +278,8 @@ class PolicyShapes:
 def schedulers(cfg: PolicyConfig):
     """diffusers' DDPM (training) and DDIM (sampling) with the same squared-cosine betas.
     'trailing' spacing makes the 8 DDIM steps start at t = 99, the noisiest step seen in
-    training, rather than at 84 with the default 'leading' spacing."""
+    training, rather than at 84 with the default 'leading' spacing. Sampling takes the DDIM
+    schedule's timesteps and alphas but steps with `ddim_walk`, not `DDIMScheduler.step`."""
     from diffusers import DDIMScheduler, DDPMScheduler
 
     common = dict(num_train_timesteps=cfg.train_timesteps, beta_schedule="squaredcos_cap_v2", clip_sample=True,
@@ -286,6 +287,27 @@ def schedulers(cfg: PolicyConfig):
     ddim = DDIMScheduler(**common, timestep_spacing="trailing")
     ddim.set_timesteps(cfg.inference_steps)
     return DDPMScheduler(**common), ddim
+
+
+def ddim_walk(sched) -> list[tuple[int, float, float]]:
+    """(t, ᾱ_t, ᾱ_next) for each sampling step: each update lands on the next timestep in the list,
+    the last on ᾱ = 1 (the clean sample). `DDIMScheduler.step` steps back by a fixed
+    train_timesteps // inference_steps instead (12 for 100 // 8), which with trailing spacing
+    ([99, 87, 74, 61, 49, 37, 24, 11]) lands beside the next timestep on four of the eight updates."""
+    ts = [int(t) for t in sched.timesteps]
+    alphas = sched.alphas_cumprod
+    nxt = [float(alphas[t]) for t in ts[1:]] + [float(sched.final_alpha_cumprod)]
+    return [(t, float(alphas[t]), a_next) for t, a_next in zip(ts, nxt)]
+
+
+def ddim_sample(eps_fn, x: torch.Tensor, sched) -> torch.Tensor:
+    """Deterministic DDIM (eta = 0) from the noise x along `ddim_walk`; `eps_fn(x, t)` predicts
+    the noise. The clean estimate is clipped to [-1, 1] at every step (clip_sample, as diffusers')."""
+    for t, a_t, a_next in ddim_walk(sched):
+        eps = eps_fn(x, t)
+        x0 = ((x - math.sqrt(1 - a_t) * eps) / math.sqrt(a_t)).clamp(-1, 1)
+        x = math.sqrt(a_next) * x0 + math.sqrt(1 - a_next) * eps
+    return x
 
 
 class DiffusionPolicy(nn.Module):
@@ -351,10 +373,8 @@ class DiffusionPolicy(nn.Module):
         b = conds[0].shape[0]
         x = torch.randn((b, self.cfg.horizon, self.shapes.action_dim), generator=generator, device="cpu")
         x = x.to(conds[0].device)
-        sched = self.sample_scheduler
-        for t in sched.timesteps:
-            eps = self.noise_net(x, t.expand(b).to(x.device), conds)
-            x = sched.step(eps, t, x).prev_sample
+        x = ddim_sample(lambda x, t: self.noise_net(x, torch.full((b,), t, dtype=torch.long, device=x.device), conds),
+                        x, self.sample_scheduler)
         actions = self.unnormalize_actions(x.clamp(-1, 1))
         ref = self.action_reference(obs)
         return actions if ref is None else actions + ref

@@ -39,7 +39,6 @@ RUN_FILES = ("config.json", "normalizer.json", "encoders.safetensors")      # wh
 @dataclass
 class PretrainConfig:
     epochs: int = 1000
-    image_epochs: int | None = None       # epochs for the image-anchored methods (None: `epochs`)
     batch: int = 512
     lr: float = 1e-4
     weight_decay: float = 1e-6
@@ -65,11 +64,6 @@ class PretrainConfig:
         for name in ("epochs", "batch", "history", "stride", "horizon", "action_stride"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if self.image_epochs is not None and self.image_epochs < 1:
-            raise ValueError(f"image_epochs must be at least 1, got {self.image_epochs}")
-
-    def epochs_for(self, method: str) -> int:
-        return self.image_epochs if method in IMAGE_METHODS and self.image_epochs else self.epochs
 
     def sensor_encoder(self, modality: str) -> SensorEncoderConfig:
         return SensorEncoderConfig(CHANNELS[modality], self.d_model, self.layers, self.heads, self.ff, self.dropout,
@@ -78,8 +72,9 @@ class PretrainConfig:
 
 PRESETS = {
     "paper": PretrainConfig(),
-    # Sized for a 2-core CPU: one task's pretraining in a few minutes (README lists the deviations).
-    "quick": PretrainConfig(epochs=20, image_epochs=8, batch=256, d_model=64, layers=2, ff=128, image_size=64),
+    # Sized for a 2-core CPU (README lists the deviations). Every method gets the same epochs: 10
+    # covers the best validation epoch PROPRA reached within 20 on all four tasks (4-8).
+    "quick": PretrainConfig(epochs=10, batch=256, d_model=64, layers=2, ff=128, image_size=64),
 }
 
 
@@ -227,7 +222,7 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
                                cfg.hard_fraction if method == "propra" else 0.0)
         params = [p for m in models.values() for p in m.parameters()] + list(objective.parameters())
         opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
-        epochs = cfg.epochs_for(method)
+        epochs = cfg.epochs
         best, best_epoch, interrupted = None, 0, False
         load_s = step_s = 0.0
         from tqdm import tqdm

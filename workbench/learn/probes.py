@@ -5,12 +5,18 @@
   R² of the pooled out-of-fold predictions. References: the raw proximity values at t (6 counts,
   relative to the zero point as the encoders' input is) and the untrained encoder (the run's
   seeded initial weights); also the tactile embedding.
-- Cross-sensor retrieval: during contact in held-out episodes, for each tactile embedding, is the
-  most similar proximity embedding the one of the same step? Recall@1 divided by chance (1/N).
+- Cross-sensor retrieval: during contact in held-out episodes, every 5th step (neighbouring steps
+  are near-identical, so a hit on the step beside is no retrieval), for each tactile embedding, is
+  the most similar proximity embedding among all queries' the one of the same step? Recall@1 and
+  its chance level 1/N (N queries), their ratio, and the hits behind it.
 - Holdout: a regressor fitted on the demonstrations, applied without refitting to other
   recordings (policy executions); every episode's counts are relative to its own zero point
   (`samples.sensor_histories`), which aligns their initial resting proximity to the
   demonstrations'. The refit R² on those recordings is reported beside it.
+
+Held out means the encoders never trained on the episodes: `--data` should be demonstrations
+collected on other seeds (`workbench run` collects them in the probe seed range, `tasks.seeds`).
+On the run's own data the time-to-contact R² is in-sample, and the result says so.
 
 Ridge features are centred, not scaled; the penalty is fixed (1.0).
 """
@@ -29,6 +35,7 @@ from ..utils.fsio import NUMBER, atomic_write_json
 from .pretrain import CHANNELS, Encoders, dataset_task, load_encoders
 
 RIDGE_ALPHA = 1.0
+RETRIEVAL_STRIDE = 5        # control steps between retrieval queries (1/6 s)
 
 
 @dataclass
@@ -43,9 +50,9 @@ class Approach:
 
 # What `analyze --out` writes and `workbench run` reads back.
 STAT = (int, float, type(None))
-RETRIEVAL = {"recall_at_1": STAT, "chance": STAT, "ratio": STAT, "queries": int}
+RETRIEVAL = {"recall_at_1": STAT, "chance": STAT, "ratio": STAT, "queries": int, "hits": int}
 HOLDOUT_FIELDS = {"data": str, "episodes": int, "r2_without_refit": NUMBER, "r2_refit": NUMBER}
-ANALYZE_FIELDS = {"task": (str, type(None)), "method": str, "notes": [str],
+ANALYZE_FIELDS = {"task": (str, type(None)), "method": str, "notes": [str], "episodes_seen_by_encoder": int,
                   "ttc_r2": {"proximity_embedding": NUMBER, "tactile_embedding": NUMBER, "raw_proximity": NUMBER,
                              "untrained_encoder": NUMBER},
                   "retrieval": {**RETRIEVAL, "untrained": RETRIEVAL}, "?holdout": (type(None), HOLDOUT_FIELDS)}
@@ -103,21 +110,22 @@ def cv_r2(x: np.ndarray, y: np.ndarray, groups: np.ndarray, folds: int = 5, seed
     return r2(y, pred)
 
 
-def retrieval(enc: Encoders, ds: Dataset, episodes: list[int]) -> dict:
-    """Recall@1 of the same-step proximity embedding from the tactile one, during contact."""
+def retrieval(enc: Encoders, ds: Dataset, episodes: list[int], stride: int = RETRIEVAL_STRIDE) -> dict:
+    """Recall@1 of the same-step proximity embedding from the tactile one, at every `stride`-th
+    contact step."""
     tac, prox = [], []
     for e in episodes:
         ep = ds.episodes[e]
-        steps = np.flatnonzero(ep.phases == CONTACT)
+        steps = np.flatnonzero(ep.phases == CONTACT)[::stride]
         tac.append(enc.histories(ep, "tactile")[steps])
         prox.append(enc.histories(ep, "proximity")[steps])
     tac, prox = np.concatenate(tac), np.concatenate(prox)
     n = len(tac)
     if n < 2:
-        return {"recall_at_1": None, "chance": None, "ratio": None, "queries": n}
+        return {"recall_at_1": None, "chance": None, "ratio": None, "queries": n, "hits": 0}
     sim = enc.encode("tactile", tac) @ enc.encode("proximity", prox).T
-    recall = float(np.mean(np.argmax(sim, 1) == np.arange(n)))
-    return {"recall_at_1": recall, "chance": 1.0 / n, "ratio": recall * n, "queries": n}
+    hits = int(np.sum(np.argmax(sim, 1) == np.arange(n)))
+    return {"recall_at_1": hits / n, "chance": 1.0 / n, "ratio": float(hits), "queries": n, "hits": hits}
 
 
 def analyze(encoders: Path, data: Path, holdout: Path | None = None, out: Path | None = None) -> dict:
@@ -132,26 +140,27 @@ def analyze(encoders: Path, data: Path, holdout: Path | None = None, out: Path |
         "untrained": untrained.encode("proximity", app.proximity),
     }
     ttc = {name: cv_r2(x, app.ttc, app.episode) for name, x in feats.items()}
-    # Held-out episodes: the run's validation episodes if this is its data, else all of them.
+    # Held-out episodes: all of --data, or on the run's own data only its validation episodes.
     # Data identity is by resolved path, so it does not depend on the working directory.
     names = [ep.name for ep in ds.episodes]
-    held = [names.index(n) for n in enc.meta.get("val_episodes", []) if n in names]
     same_data = Path(enc.meta.get("data", "")).resolve() == Path(data).resolve()
-    held = held if (same_data and held) else list(range(len(ds.episodes)))
+    seen = [n for n in names if same_data and n in set(enc.meta.get("train_episodes", []))]
+    held = [i for i, n in enumerate(names) if n not in seen] or list(range(len(names)))
     task, run_task = dataset_task(ds), enc.meta.get("task")
     notes = []
     if run_task is not None and run_task != task:
         notes.append(f"the encoders were pretrained on {run_task} data and are probed on {task} data")
-    if not same_data:
-        notes.append(f"--data is not the run's own data: retrieval uses all {len(held)} episodes, "
-                     "not the run's validation episodes")
+    if seen:
+        notes.append(f"{len(seen)} of the {len(names)} episodes of --data trained the encoders: the time-to-contact "
+                     f"R² is in-sample and retrieval uses the other {len(held)}; probe held-out demonstrations "
+                     "(other seeds) for held-out figures")
     result = {
         "task": task, "method": enc.meta["method"], "encoders": str(encoders), "encoders_task": run_task,
         "data": str(Path(data).resolve()), "same_data": same_data, "notes": notes,
-        "episodes": len(ds.episodes), "approach_samples": int(len(app.ttc)),
+        "episodes": len(ds.episodes), "episodes_seen_by_encoder": len(seen), "approach_samples": int(len(app.ttc)),
         "ttc_r2": {"proximity_embedding": ttc["embedding"], "tactile_embedding": ttc["tactile_embedding"],
                    "raw_proximity": ttc["raw"], "untrained_encoder": ttc["untrained"]},
-        "retrieval": {"episodes": [names[i] for i in held], **retrieval(enc, ds, held),
+        "retrieval": {"episodes": [names[i] for i in held], "stride": RETRIEVAL_STRIDE, **retrieval(enc, ds, held),
                       "untrained": retrieval(untrained, ds, held)},
     }
     if holdout is not None:
@@ -200,8 +209,10 @@ def format_rows(result: dict) -> str:
         f"{fmt(t['tactile_embedding']):>8s} {fmt(t['untrained_encoder']):>9s} {fmt(t['raw_proximity']):>7s}",
         "",
         "Cross-sensor retrieval during contact, Recall@1 / chance (retrieval figure)",
-        f"{'method':11s} {'ratio':>7s} {'untrained':>9s} {'queries':>8s}",
-        f"{result['method']:11s} {fmt(r['ratio']):>7s} {fmt(r['untrained']['ratio']):>9s} {r['queries']:8d}",
+        f"{'method':11s} {'ratio':>7s} {'untrained':>9s} {'hits':>5s} {'queries':>8s}",
+        f"{result['method']:11s} {fmt(r['ratio']):>7s} {fmt(r['untrained']['ratio']):>9s} {r['hits']:5d} "
+        f"{r['queries']:8d}  (every {r.get('stride', 1)}th contact step of {len(r['episodes'])} held-out episodes, "
+        f"chance {fmt(r['chance'])})",
     ]
     if "holdout" in result:
         h = result["holdout"]

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..data.dataset import Dataset, Episode
+from ..data.state import state_features
 from ..utils.errors import WorkbenchError
 
 MODALITIES = ("tactile", "proximity")
@@ -55,9 +56,10 @@ class Samples:
 
 
 def anchor_vector(state: np.ndarray, action: np.ndarray, t: int, horizon: int, action_stride: int) -> np.ndarray:
-    """h_t for one step of one episode (state [T, P], action [T, A])."""
+    """h_t for one step of one episode (state [T, 8] as recorded, read with the 6-D rotation:
+    P = 11; action [T, A])."""
     idx = np.minimum(t + action_stride * np.arange(horizon), len(action) - 1)
-    return np.concatenate([state[t], action[idx].reshape(-1)])
+    return np.concatenate([state_features(state[t]), action[idx].reshape(-1)])
 
 
 def build_samples(ds: Dataset, history: int = 50, stride: int = 5, horizon: int = 10, action_stride: int = 5,

@@ -36,6 +36,7 @@ import torch
 from .. import __version__
 from ..data.bag import bag_image_format
 from ..data.dataset import Dataset, load_dataset
+from ..data.state import STATE_DIM, STATE_REPRESENTATION, state_features
 from ..utils.config import from_dict
 from ..utils.errors import WorkbenchError
 from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, check_fields,
@@ -92,7 +93,7 @@ def sensor_input(encoders: Path | None, preset: str, seed: int) -> SensorInput:
 class PolicyData:
     """Every control step of every episode, flattened; `chunks[i]` indexes a_t..a_{t+H-1}."""
     images: dict[str, np.ndarray]         # camera -> [N, S, S, 3] uint8
-    state: np.ndarray                     # [N, P] q_t
+    state: np.ndarray                     # [N, 11] q_t with the 6-D rotation (data.state)
     joints: np.ndarray                    # [N, J] measured joint positions (relative actions' reference)
     sensors: dict[str, np.ndarray]        # modality -> [N, L, C] float32 (zero-point relative counts)
     action: np.ndarray                    # [N, A]
@@ -114,7 +115,7 @@ class PolicyData:
                     raise WorkbenchError(f"{ds.root}/{ep.name}: no {c} camera images; the policy needs "
                                          f"{', '.join(cfg.cameras)}")
                 images[c].append(ep.images[c])
-            state.append(ep.state)
+            state.append(state_features(ep.state))
             joints.append(ep.joints)
             action.append(ep.action)
             t = np.arange(ep.length)
@@ -166,13 +167,17 @@ def build_policy(cfg: PolicyConfig, data: PolicyData, sensors: SensorInput | Non
 
 
 def shapes_to_json(shapes: PolicyShapes) -> dict:
-    return {"state_dim": shapes.state_dim, "action_dim": shapes.action_dim,
+    return {"state": STATE_REPRESENTATION, "state_dim": shapes.state_dim, "action_dim": shapes.action_dim,
             "sensors": {m: dataclasses.asdict(sc) for m, sc in shapes.sensors.items()}}
 
 
 def shapes_from_json(data: dict, source: str = "policy config") -> PolicyShapes:
     check_fields(data, {"state_dim": int, "action_dim": int, "sensors": {m: dict for m in data.get("sensors", {})}},
                  source, "shapes.")
+    if data.get("state") != STATE_REPRESENTATION:
+        raise WorkbenchError(f"{source}: a policy trained on q_t with a rotation vector (state_dim {data['state_dim']}), "
+                             f"before q_t's orientation became the 6-D rotation (state_dim {STATE_DIM}); "
+                             "retrain it with this version")
     return PolicyShapes(data["state_dim"], data["action_dim"],
                         {m: from_dict(SensorEncoderConfig, sc, source, f"shapes.sensors.{m}")
                          for m, sc in data["sensors"].items()})
