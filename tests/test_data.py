@@ -72,7 +72,13 @@ def test_reader_histories_match_the_live_ones(recorded, tmp_path):
     (ep,) = load_dataset(tmp_path).episodes
     np.testing.assert_array_equal(ep.history("tactile", 50), np.array(live["tactile_hist"]))
     np.testing.assert_array_equal(ep.history("proximity", 50), np.array(live["proximity_hist"]))
-    assert ep.contact_onset == ep.record["contact_onset"]
+    rest = np.array(ep.record["calibration"]["tactile"]["resting"], float)
+    onset = None                              # independently: the first step whose latest live sample is 150 AD off rest
+    for t, samples in enumerate(live["samples"]["tactile"]):
+        if onset is None and len(samples) and np.max(np.abs(samples[-1].astype(float) - rest)) > 150:
+            onset = t
+    assert onset is not None and 100 < onset < len(live["state"]) - 30    # the expert grasps mid-episode
+    assert ep.contact_onset == ep.record["contact_onset"] == onset
     assert (ep.phases[ep.contact_onset:] == 2).all() and (ep.phases[ep.contact_onset - 60:ep.contact_onset] == 1).all()
 
 

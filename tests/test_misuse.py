@@ -100,6 +100,17 @@ def test_image_weights_with_a_method_without_images_is_refused(tiny_dataset, tmp
     assert not (tmp_path / "r").exists()
 
 
+def test_run_image_weights_need_an_image_condition_and_a_state_dict(tiny_dataset, tmp_path, capsys):
+    (tmp_path / "w.pt").write_bytes(b"x")
+    base = ("run", "--task", "pick_cup", "--data", tiny_dataset, "--out", tmp_path / "r", "--image-weights",
+            tmp_path / "w.pt", "--conditions")
+    rc, err = in_process(capsys, *base, "vision,propra")
+    assert_one_error(rc, err, "run", "--image-weights applies to the image-anchor conditions")
+    rc, err = in_process(capsys, *base, "image")
+    assert_one_error(rc, err, "run", "w.pt: not a weights-only PyTorch state dict")
+    assert not (tmp_path / "r").exists()
+
+
 def test_analyze_knows_its_data_by_resolved_path_and_names_another_task(run_copy, tiny_dataset, tmp_path, capsys,
                                                                         monkeypatch):
     monkeypatch.chdir(tiny_dataset.parent.parent)                    # --data as a relative path from elsewhere

@@ -48,7 +48,7 @@ def test_ddim_walk_lands_on_every_timestep_of_its_list():
     seen = []
     out = ddim_sample(lambda x, t: (seen.append(t), eps)[1], x, ddim)
     assert seen == ts and torch.allclose(out, x0, atol=1e-9)
-    y = x.clone()                 # diffusers' own step, back by 100 // 8 = 12, lands beside 74, 61, 37, 24
+    y = x.clone()                 # diffusers' own step, back by 100 // 8 = 12, lands beside 74, 61, 24, 11
     for t in ddim.timesteps:
         y = ddim.step(eps, t, y).prev_sample
     assert (y - x0).abs().max() > 0.1
@@ -146,6 +146,42 @@ def test_policy_device_input_matches_training_input(tiny_policy, tiny_dataset):
                     assert np.allclose(x[m][0].numpy(), data.sensors[m][t], atol=1e-4), (m, t)
             for cam in cfg.cameras:
                 assert np.abs(x["images"][cam][0].numpy().astype(int) - ep.images[cam][t].astype(int)).max() <= 1
+    finally:
+        world.close()
+
+
+def test_policy_images_at_96_px_resized_to_64_match_the_training_arrays(tiny_policy, tmp_path):
+    """The reported runs record 96 px and train at 64 px: live frames go through the dataset's
+    codec and the same bilinear resize as the training arrays (a nearest-neighbour resize, say,
+    would differ by far more than the 1-count tolerance)."""
+    import dataclasses
+
+    from PIL import Image
+
+    from workbench.data.dataset import load_dataset
+    from workbench.devices.policy import PolicyDevice
+    from workbench.record.collect import CollectConfig, collect_scripted, make_world
+    from workbench.record.episode import EpisodeLoop
+    from workbench.tasks import load_task
+
+    collect_scripted(CollectConfig(task="pick_cup", out=tmp_path / "d96", episodes=1, image_size=96))
+    (ep,) = load_dataset(tmp_path / "d96", image_size=64).episodes
+    policy = load_policy(tiny_policy)
+    policy.model.cfg = dataclasses.replace(policy.model.cfg, image_size=64)
+    world = make_world(96)
+    try:
+        loop = EpisodeLoop(world, load_task("pick_cup"), ep.record["seed"])
+        device = PolicyDevice(policy, seed=0)
+        for t in range(25):
+            obs, _ = loop.step()
+            device._remember(obs)
+            x = device._model_input(obs)
+            for cam in policy.config.cameras:
+                live = x["images"][cam][0].numpy()
+                assert obs.images[cam].shape == (96, 96, 3) and live.shape == (64, 64, 3)
+                assert np.abs(live.astype(int) - ep.images[cam][t].astype(int)).max() <= 1, (cam, t)
+        nearest = np.asarray(Image.fromarray(obs.images["hand"]).resize((64, 64), Image.NEAREST))
+        assert np.abs(nearest.astype(int) - ep.images["hand"][24].astype(int)).max() > 10
     finally:
         world.close()
 

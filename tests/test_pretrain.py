@@ -73,25 +73,25 @@ def test_no_gradient_crosses_modalities_without_the_direct_term():
     assert not all(torch.allclose(a, b, atol=1e-6) for a, b in zip(g1, g_alone))  # cw = 1: the pair term
 
 
-def test_propra_weights_follow_the_rule():
-    # Two episodes of 10 samples; proximity rises towards the end, tactile steps up at sample 6.
+def test_propra_weights_match_hand_computed_ones():
+    """Two episodes of 10 samples. Episode 0: mean proximity 10 and 20 at samples 3 and 4 (0
+    elsewhere), tactile amplitude 9 at samples 8 and 9; episode 1 reads rest throughout.
+    Over the 20 samples the 80th percentile of proximity is 0 (numpy's linear interpolation
+    between the 16th and 17th smallest, both 0), so 3 and 4 are near; the 75th percentile of
+    the amplitude is 0, so 8 and 9 are above it and the amplitude crosses it at 8 (rising) and,
+    from 9 to 10, only across the episode boundary, which does not count."""
     episode = np.repeat([0, 1], 10)
-    prox = np.tile(np.r_[np.full(7, 200.0), 1500, 2500, 3000], 2)[:, None].repeat(6, 1)
-    tac = np.tile(np.r_[np.full(6, 300.0), np.full(4, 2000.0)], 2)[:, None].repeat(3, 1)
-    tac[16:, :] = 300 + np.arange(4)[:, None] * 1000          # episode 1 rises stepwise
+    prox = np.full((20, 6), 200.0)
+    prox[3], prox[4] = 210.0, 220.0
+    prox -= 200.0
     rest = np.full((20, 3), 300.0)
+    tac = rest.copy()
+    tac[8:10, 1] = 309.0
     w = propra_weights(tac, rest, prox, episode, factor=4.0)
-    prox_mean = prox.mean(1)
-    near = prox_mean > np.percentile(prox_mean, 80)
-    amp = np.abs(tac - rest).max(1)
-    above = amp > np.percentile(amp, 75)
-    crossing = np.zeros(20, bool)
-    for i in range(1, 20):
-        crossing[i] = episode[i] == episode[i - 1] and above[i] != above[i - 1]
-    np.testing.assert_array_equal(w, np.where(near | crossing, 4.0, 1.0))
-    assert crossing.any() and near.any() and not crossing[10]          # no crossing across episodes
+    expected = [1, 1, 1, 4, 4, 1, 1, 1, 4, 1] + [1] * 10
+    np.testing.assert_array_equal(w, expected)
     low = propra_weights(tac, rest, -prox, episode, proximity_near_is_low=True)
-    np.testing.assert_array_equal(low, w)                                 # the paper's polarity
+    np.testing.assert_array_equal(low, expected)                  # the paper's polarity: near reads low
 
 
 def test_sampler_draws_weighted_batches_with_a_quarter_hard_negatives():

@@ -44,8 +44,17 @@ def _assert_floor(report: dict, floor: float) -> None:
 
 
 def test_committed_policy_keeps_its_success_rate_on_fixed_seeds(tmp_path):
+    """The policy device drives in closed loop: trials succeed and hold (the rollout ends once
+    success has held 30 steps = 1 s, before the task's time limit), and the rate counts them."""
     case = _spec()
-    _assert_floor(_roll_out(case, tmp_path), case["min_success"])
+    report = _roll_out(case, tmp_path)
+    _assert_floor(report, case["min_success"])
+    held = [t for t in report["per_trial"] if t["success"]]
+    assert held and report["successes"] == len(held) and report["success_rate"] == round(len(held) / len(
+        report["per_trial"]), 4)
+    for t in held:
+        assert t["success_step"] is not None and t["steps"] >= t["success_step"] + 29 and not t["timed_out"]
+        assert t["contact_onset"] is not None and t["contact_onset"] < t["success_step"]      # it grasped the cup
 
 
 @pytest.mark.slow

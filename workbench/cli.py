@@ -41,6 +41,7 @@ def _cmd_tasks(args) -> int:
 def _cmd_collect(args) -> int:
     from .record.collect import CollectConfig, collect_scripted
     from .tasks import load_task
+    from .tasks.seeds import split_of
     from .utils.display import require_display, require_viewer
 
     load_task(args.task)                      # unknown task: list the valid ones, exit 2
@@ -56,6 +57,10 @@ def _cmd_collect(args) -> int:
                         seed=args.seed, image_size=args.image_size, image_format=args.image_format,
                         workers=args.workers, keep_failures=args.keep_failures, rerun=args.rerun,
                         rerun_save=args.rerun_save)
+    first = split_of(args.seed)
+    if first != "demonstrations":            # allowed (probe sets, studies), but never silently
+        print(f"workbench collect: note: --seed {args.seed} lies in the {first} range (tasks/seeds.py); "
+              "policies trained on these episodes cannot be evaluated on those placements", file=sys.stderr)
     if args.device == "scripted" and args.headless:
         summary = collect_scripted(cfg)
     else:

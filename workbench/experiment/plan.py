@@ -43,7 +43,7 @@ PAPER_SLOWDOWN = {"pretrain": 6.0, "train": 50.0, "eval": 20.0}
 
 @dataclass
 class Stage:
-    kind: str                          # collect | pretrain | train | eval | analyze
+    kind: str                          # collect | pretrain | train | eval | validate | analyze
     name: str                          # "train propra s0"
     weight: float                      # estimated seconds (plan bar)
     status: str = "run"                # skip (done) | run (nothing there) | resume | redo (replace what is there)
@@ -178,7 +178,7 @@ class RunPlan:
                 evals[c, seed] = e
                 stages += [t, e]
                 if cfg.validation_trials:
-                    v = Stage("eval", f"validate {c} s{seed}", e.weight * cfg.validation_trials / cfg.trials,
+                    v = Stage("validate", f"validate {c} s{seed}", e.weight * cfg.validation_trials / cfg.trials,
                               subject=c, seed=seed, deps=[t])
                     v.status = "skip" if self._eval_done(c, seed, validation=True) and _all_skipped(v.deps) else (
                         "redo" if lay.validation(c, seed).exists() else "run")

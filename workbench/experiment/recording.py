@@ -59,7 +59,7 @@ class RunRecording:
         """Log what a stage (done or found done) left: its dataset, curve or rollouts."""
         rr, lay = self.rr, self.layout
         kind, name, seed = stage.kind, stage.subject, stage.seed
-        if kind == "collect":
+        if kind == "collect" and name != "probe":          # the held-out probe episodes are not logged
             self.dataset(lay.data)
         elif kind == "pretrain":
             curve = json.loads((lay.pretrain(name, seed) / "curve.json").read_text()) \

@@ -16,7 +16,7 @@ from .plan import RunPlan, Stage
 
 def execute(plan: RunPlan, stage: Stage) -> None:
     """Do one stage; KeyboardInterrupt when it was stopped (its finished work is kept)."""
-    {"collect": _collect, "pretrain": _pretrain, "train": _train, "eval": _eval,
+    {"collect": _collect, "pretrain": _pretrain, "train": _train, "eval": _eval, "validate": _eval,
      "analyze": _analyze}[stage.kind](plan, stage)
 
 
@@ -54,10 +54,10 @@ def _train(plan: RunPlan, stage: Stage) -> None:
 
 
 def _eval(plan: RunPlan, stage: Stage) -> None:
-    """Test-range rollouts, recorded ("eval ..."), or validation-range ones ("validate ...")."""
+    """Test-range rollouts, recorded (kind "eval"), or validation-range ones ("validate")."""
     from .evaluate import EvalConfig, evaluate
     policy = plan.layout.policy(stage.subject, stage.seed)
-    validation = stage.name.startswith("validate")
+    validation = stage.kind == "validate"
     if validation:
         out, rollouts, trials = plan.layout.validation(stage.subject, stage.seed), None, plan.cfg.validation_trials
         shutil.rmtree(out, ignore_errors=True)
