@@ -145,3 +145,6 @@ def test_loop_rate_and_real_time_factor():
     for k in range(16, 60):                      # READY: frames go on, simulated time does not
         rate.tick(k / 30, 15)
     assert rate.fps == pytest.approx(30) and rate.realtime_factor is None
+    for k in range(60, 66):                      # recording again at full speed: real time, not an average
+        rate.tick(k / 30, 15 + k - 59)           # with the paused frames before (which gave x0.04)
+    assert rate.fps == pytest.approx(30) and rate.realtime_factor == pytest.approx(1.0)

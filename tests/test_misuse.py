@@ -147,6 +147,46 @@ def test_teleop_without_a_display_is_refused_before_anything_is_made(tmp_path, d
     assert not (tmp_path / "ds").exists()
 
 
+def test_a_stale_display_is_refused_not_run_invisibly(tmp_path):
+    """A DISPLAY that names no X server (a closed ssh -X session) would make SDL fall back to an
+    offscreen window: the session would run invisibly and lock the dataset folder."""
+    proc = workbench("collect", "--task", "pick_cup", "--device", "keyboard", "--episodes", "1", "--out",
+                     tmp_path / "ds", env=_headless_env(DISPLAY=":87"), timeout=20)
+    assert_one_error(proc, None, "collect", "--device keyboard needs a window, but DISPLAY=:87 does not answer",
+                     "use --device scripted --headless")
+    assert not (tmp_path / "ds").exists()
+
+
+def test_a_display_that_answers_passes_the_check(monkeypatch):
+    import socket
+
+    from workbench.utils.display import missing_display, x_display_answers
+    number = 800 + os.getpid() % 100
+    os.makedirs("/tmp/.X11-unix", exist_ok=True)
+    path = f"/tmp/.X11-unix/X{number}"
+    server = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    try:
+        server.bind(path)
+        server.listen(1)
+        monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
+        monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+        monkeypatch.setenv("DISPLAY", f":{number}.0")
+        assert x_display_answers(f":{number}") and missing_display() is None
+        assert not x_display_answers("not-a-display") and not x_display_answers(f"localhost:{number + 50}")
+    finally:
+        server.close()
+        os.unlink(path)
+
+
+def test_pygame_prints_no_banner():
+    env = {k: v for k, v in os.environ.items() if k != "PYGAME_HIDE_SUPPORT_PROMPT"}    # as a fresh shell has it
+    plain = subprocess.run([sys.executable, "-c", "import pygame"], capture_output=True, text=True, env=env, timeout=60)
+    assert "pygame" in plain.stdout                                   # the banner this suppresses
+    proc = subprocess.run([sys.executable, "-c", "import workbench.teleop.hud"], capture_output=True, text=True,
+                          env=env, timeout=60)
+    assert proc.returncode == 0 and proc.stdout == "", proc.stdout
+
+
 def test_replay_without_a_viewer_says_to_save_instead(tiny_dataset):
     proc = workbench("replay", tiny_dataset, "--episode", "0", env=_headless_env(), timeout=20)
     assert_one_error(proc, None, "replay", "needs a window", "use --rerun-save FILE.rrd")

@@ -160,14 +160,16 @@ def _pretrain_throughput(args: tuple[str, str, int, int]) -> dict:
             "config": {k: v for k, v in dataclasses.asdict(cfg).items() if k in ("d_model", "layers", "ff", "image_size")}}
 
 
-def bench_pretrain(steps: int = 5) -> list[dict]:
+def bench_pretrain(steps: int = 5, presets: tuple[str, ...] = ("quick", "paper")) -> list[dict]:
     """Each configuration in a fresh process, so peak memory is its own."""
     import multiprocessing as mp
     import os
 
     from ..utils.workers import init_worker
 
-    jobs = [("quick", "propra", steps, 0), ("paper", "propra", max(2, steps // 2), 0), ("quick", "image", 2, 0)]
+    jobs = [("quick", "propra", steps, 0), ("paper", "propra", max(2, steps // 2), 0),
+            ("quick", "image", min(2, steps), 0)]
+    jobs = [j for j in jobs if j[0] in presets]
     ctx = mp.get_context("spawn")
     out = []
     for job in jobs:
@@ -228,12 +230,13 @@ def _policy_figures(args: tuple[str, int, int]) -> list[dict]:
              "samples_per_s": round(train_steps * cfg.batch / elapsed, 1), "parameters": params}]
 
 
-def bench_policy(predictions: int = 30) -> list[dict]:
+def bench_policy(predictions: int = 30, train_steps: int = 10, presets: tuple[str, ...] = ("quick", "paper")) -> list[dict]:
     """`workbench bench policy`: the quick and paper policies, each in a fresh process."""
     import multiprocessing as mp
 
     out = []
-    for job in (("quick", predictions, 10), ("paper", max(5, predictions // 3), 2)):
+    jobs = [("quick", predictions, train_steps), ("paper", max(5, predictions // 3), min(2, train_steps))]
+    for job in (j for j in jobs if j[0] in presets):
         with mp.get_context("spawn").Pool(1) as pool:
             out += pool.apply(_policy_figures, (job,))
     return out

@@ -31,32 +31,37 @@ KEY_AXES = (("W", "S"), ("A", "D"), ("Q", "E"))     # keys moving the TCP along 
 
 
 class LoopRate:
-    """Frames per second and real-time factor (simulated seconds per wall second) over the last
-    30 frames. On a busy machine the loop falls behind 30 Hz and motion slows; this says so."""
+    """Frames per second over the last 30 frames, and the real-time factor (simulated seconds per
+    wall second) over the running frames among them. On a busy machine the loop falls behind
+    30 Hz and motion slows; this says so. A frame that simulated nothing (READY, REVIEW) restarts
+    the real-time window, so the factor right after a stop is not an average with paused frames
+    (which read "x0.04 (slow)")."""
 
     def __init__(self, control_hz: int, frames: int = 30):
         self.control_hz = control_hz
-        self.samples: deque[tuple[float, int]] = deque(maxlen=frames)
+        self.frames: deque[float] = deque(maxlen=frames)
+        self.running: deque[tuple[float, int]] = deque(maxlen=frames)
 
     def tick(self, now: float, sim_steps: int) -> None:
         """`sim_steps`: control steps simulated in the session so far."""
-        self.samples.append((now, sim_steps))
-
-    def _span(self) -> tuple[float, int] | None:
-        if len(self.samples) < 2 or self.samples[-1][0] <= self.samples[0][0]:
-            return None
-        return self.samples[-1][0] - self.samples[0][0], self.samples[-1][1] - self.samples[0][1]
+        self.frames.append(now)
+        if self.running and self.running[-1][1] == sim_steps:
+            self.running.clear()
+        self.running.append((now, sim_steps))
 
     @property
     def fps(self) -> float | None:
-        span = self._span()
-        return None if span is None else (len(self.samples) - 1) / span[0]
+        if len(self.frames) < 2 or self.frames[-1] <= self.frames[0]:
+            return None
+        return (len(self.frames) - 1) / (self.frames[-1] - self.frames[0])
 
     @property
     def realtime_factor(self) -> float | None:
         """None while nothing is simulated (READY waits at t = 0)."""
-        span = self._span()
-        return None if span is None or span[1] == 0 else span[1] / span[0] / self.control_hz
+        if len(self.running) < 2 or self.running[-1][0] <= self.running[0][0]:
+            return None
+        (t0, s0), (t1, s1) = self.running[0], self.running[-1]
+        return (s1 - s0) / (t1 - t0) / self.control_hz
 
 
 def key_arrows(world: World, camera) -> list[tuple[str, str, tuple[float, float] | None]]:

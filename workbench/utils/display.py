@@ -20,15 +20,52 @@ HEADLESS_SDL_DRIVERS = ("dummy", "offscreen")
 VIEWER_PORT = 9876                        # rerun's default
 
 
+def _answers(family: int, address, timeout: float = 0.5) -> bool:
+    try:
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.settimeout(timeout)
+            s.connect(address)
+        return True
+    except OSError:
+        return False
+
+
+def x_display_answers(display: str) -> bool:
+    """Whether an X server accepts a connection at DISPLAY ("[host]:N[.S]"): its Unix socket
+    /tmp/.X11-unix/XN (or Linux's abstract one of the same name) for a local display, TCP port
+    6000 + N on `host` otherwise. A stale DISPLAY (a closed ssh -X session, an Xvfb that exited)
+    names nothing that answers, and SDL would then fall back silently to an offscreen window."""
+    host, _, rest = display.rpartition(":")
+    number = rest.split(".")[0]
+    if not number.isdigit():
+        return False
+    if host in ("", "unix"):
+        path = f"/tmp/.X11-unix/X{number}"
+        return _answers(socket.AF_UNIX, path) or (sys.platform.startswith("linux")
+                                                  and _answers(socket.AF_UNIX, "\0" + path))
+    return _answers(socket.AF_INET, (host, 6000 + int(number)))
+
+
 def missing_display(sdl: bool = True) -> str | None:
     """Why no window can open here (None if one can). On Linux a window needs an X or Wayland
-    display; for pygame's (`sdl`), SDL_VIDEODRIVER=dummy/offscreen means no window is shown even
-    if there is one."""
+    display that answers; for pygame's (`sdl`), SDL_VIDEODRIVER=dummy/offscreen means no window is
+    shown even if there is one."""
     driver = os.environ.get("SDL_VIDEODRIVER", "").lower()
     if sdl and driver in HEADLESS_SDL_DRIVERS:
         return f"SDL_VIDEODRIVER={driver} shows no window"
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+    if not sys.platform.startswith("linux"):
+        return None
+    display, wayland = os.environ.get("DISPLAY"), os.environ.get("WAYLAND_DISPLAY")
+    if not (display or wayland):
         return "no display (neither DISPLAY nor WAYLAND_DISPLAY is set)"
+    if wayland:
+        path = wayland if wayland.startswith("/") else os.path.join(os.environ.get("XDG_RUNTIME_DIR", ""), wayland)
+        if _answers(socket.AF_UNIX, path):
+            return None
+        if not display:
+            return f"WAYLAND_DISPLAY={wayland} does not answer (no compositor listens at {path})"
+    if not x_display_answers(display):
+        return f"DISPLAY={display} does not answer (no X server accepts a connection there: a stale DISPLAY?)"
     return None
 
 
