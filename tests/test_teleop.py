@@ -2,6 +2,7 @@
 
 import json
 import struct
+from pathlib import Path
 
 import numpy as np
 import pygame
@@ -66,6 +67,25 @@ def test_discard_and_reset_move_on_to_new_scenes(tmp_path):
     assert not list((tmp_path / "ds").glob(".tmp-*"))
 
 
+def test_m_marks_and_a_second_m_unmarks(tmp_path, monkeypatch):
+    """m marks the opposite of the detected success; m again takes the mark back (the HUD shows
+    no mark), so the saved verdict is the detection again (here: no success, the arm never moved)."""
+    from workbench.teleop.window import TeleopWindow
+    marks, draw = [], TeleopWindow.draw
+    monkeypatch.setattr(TeleopWindow, "draw", lambda self, frame, status: (marks.append(status.marked),
+                                                                           draw(self, frame, status))[1])
+    cfg = CollectConfig(task="pick_cup", out=tmp_path / "ds", episodes=2, device="keyboard", image_size=16)
+    script = {2: [(pygame.K_SPACE, True)], 6: [(pygame.K_SPACE, True)],
+              7: [(pygame.K_m, True)], 8: [(pygame.K_m, True)], 9: [(pygame.K_RETURN, True)],      # unmarked
+              12: [(pygame.K_SPACE, True)], 16: [(pygame.K_SPACE, True)],
+              17: [(pygame.K_m, True)], 18: [(pygame.K_RETURN, True)]}                              # marked
+    summary = collect_teleop(cfg, realtime=False, frame_hook=_script(script), max_frames=60)
+    assert summary["saved"] == 2
+    index = json.loads((tmp_path / "ds" / "index.json").read_text())
+    assert [e["success"] for e in index["episodes"]] == [False, True]
+    assert marks[7:9] == [True, None] and marks[17] is True           # marked, unmarked; marked
+
+
 def test_quitting_mid_episode_saves_nothing(tmp_path):
     cfg = CollectConfig(task="pick_cup", out=tmp_path / "ds", episodes=2, device="keyboard", image_size=16)
     script = {1: [(pygame.K_SPACE, True)], 8: [(pygame.K_ESCAPE, True)], 9: [(pygame.K_ESCAPE, True)]}
@@ -116,6 +136,21 @@ def test_spacemouse_missing_is_refused_before_the_window_opens(tmp_path, monkeyp
                  "--out", str(tmp_path / "ds")]) == 2
     assert "no SpaceMouse found" in capsys.readouterr().err
     assert not (tmp_path / "ds").exists()
+
+
+def test_a_spacemouse_this_user_may_not_read_gets_the_udev_rule(monkeypatch):
+    import errno
+    import os
+
+    from workbench.devices.spacemouse import UDEV_RULE, HidrawReader
+
+    def denied(path, flags):
+        raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), path)
+    monkeypatch.setattr(os, "open", denied)
+    with pytest.raises(WorkbenchError) as e:
+        HidrawReader(Path("/dev/hidraw3"))
+    assert "/dev/hidraw3 (Permission denied): the SpaceMouse is there but this user may not read it" in str(e.value)
+    assert UDEV_RULE in str(e.value) and "udevadm trigger" in str(e.value) and "256f" in UDEV_RULE
 
 
 def test_exit_summary_counts_each_kind_of_unsaved_take_with_plurals():

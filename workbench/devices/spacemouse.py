@@ -101,6 +101,10 @@ def axes_to_twist(axes: np.ndarray, config: SpaceMouseConfig) -> np.ndarray:
     return twist
 
 
+# Read access to 3Dconnexion hidraw nodes for the user at the seat (systemd-logind's uaccess tag).
+UDEV_RULE = 'KERNEL=="hidraw*", ATTRS{idVendor}=="256f", MODE="0660", TAG+="uaccess"'
+
+
 def find_hidraw() -> Path | None:
     """The first /dev/hidraw* whose device is a 3Dconnexion product, if any."""
     for uevent in sorted(glob.glob("/sys/class/hidraw/hidraw*/device/uevent")):
@@ -119,6 +123,11 @@ class HidrawReader:
     def __init__(self, path: Path):
         try:
             self.fd = os.open(str(path), os.O_RDONLY | os.O_NONBLOCK)
+        except PermissionError as e:
+            raise WorkbenchError(f"cannot open {path} ({e.strerror}): the SpaceMouse is there but this user may not "
+                                 f"read it; allow it with a udev rule, e.g. {UDEV_RULE!r} in "
+                                 "/etc/udev/rules.d/99-spacemouse.rules, then `sudo udevadm control --reload && sudo "
+                                 "udevadm trigger` and plug it in again") from None
         except OSError as e:
             raise WorkbenchError(f"cannot open {path} ({e.strerror}); add a udev rule or run with access to it") from None
         self.state = RawState()

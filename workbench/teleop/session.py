@@ -13,7 +13,6 @@ steps the world while recording, and draws the window (`window.TeleopWindow`).
 
 from __future__ import annotations
 
-import os
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -132,8 +131,8 @@ class Session:
             self._start_recording(take)
         elif key == "space" and status.state == RECORDING:
             status.state = REVIEW
-        elif key == "m" and status.state == REVIEW:
-            status.marked = not (status.detected if status.marked is None else status.marked)
+        elif key == "m" and status.state == REVIEW:      # mark the opposite of the detection; again: unmark
+            status.marked = None if status.marked is not None else not status.detected
         elif key in ("return", "enter") and status.state == REVIEW:
             success = status.detected if status.marked is None else status.marked
             record = take.recorder.finish(self.task, loop.result(), self.device.name, success=success)
@@ -184,7 +183,6 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
     task = load_task(cfg.task)
     if cfg.workers != 1:
         raise WorkbenchError("--workers applies to --device scripted only")
-    os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     keyboard = KeyboardDevice()
     spacemouse = SpaceMouseDevice(spacemouse_reader) if cfg.device == "spacemouse" else None
     if spacemouse is not None:
