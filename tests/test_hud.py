@@ -128,12 +128,29 @@ def test_review_hints_notice_and_quit_prompt():
     status = Status("PickCup", 7, 50, state=REVIEW, spacemouse=True, notice=("saved episode_0007", GREEN),
                     confirm_quit=True)
     surface, el = _render(_frame(), status)
-    for hint in ("enter: save", "backspace: discard", "m: mark success / failure", "right button: save"):
+    for hint in ("enter: save", "backspace: discard", "m: mark / unmark success", "right button: save"):
         assert hint in el["hints"].text
     assert el["notice"].text == "saved episode_0007" and _has(surface, el["notice"].rect, GREEN)
     assert "esc again" in el["confirm_quit"].text and _has(surface, el["confirm_quit"].rect, RED)
     _, el = _render(_frame())
     assert "notice" not in el and "confirm_quit" not in el and "enter: save" not in el["hints"].text
+
+
+def test_hints_name_the_motion_keys_and_the_goal_and_prompts_fit_their_frame():
+    status = Status("PickCup", 1, 50, state="RECORDING", confirm_quit=True,
+                    goal="grasp the white cup around its wall and lift it by >= 10 cm")
+    surface, el = _render(_frame(), status)
+    assert el["hints"].text.startswith("W/S A/D Q/E: move   Z / X: close / open   space: stop")
+    assert el["hints"].rect.right <= hud.SIZE[0]
+    goal = [e for name, e in el.items() if name.startswith("goal:")]
+    assert " ".join(e.text for e in goal) == "goal: grasp the white cup around its wall and lift it by >= 10 cm"
+    assert len(goal) == 2 and all(e.rect.right <= hud.SIZE[0] - hud.MARGIN for e in goal)     # wrapped, not cut
+    fonts = hud.make_fonts()
+    box = el["confirm_quit"].rect
+    for text, font in ((hud.QUIT_PROMPT[0], fonts.big), (hud.QUIT_PROMPT[1], fonts.normal)):
+        assert font.size(text)[0] <= box.width - 16                 # the prompt no longer runs past its box
+    _, el = _render(_frame(), Status("PickCup", 1, 50, state="RECORDING", spacemouse=True))
+    assert "W/S" not in el["hints"].text and "right: stop" in el["hints"].text
 
 
 def test_loop_rate_and_real_time_factor():

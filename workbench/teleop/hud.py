@@ -41,12 +41,14 @@ TICKS_AD = (10, 100, 1000)        # marks of the rise above resting on every bar
 TOP_VIEW_X, TOP_VIEW_Y = (0.10, 0.80), (-0.35, 0.35)   # m, world area of the top view (up = +x, left = +y)
 GAUGE_Z = 0.40                    # m, top of the height gauge
 NOTICE_RECT = pygame.Rect(MARGIN, 96, 2 * VIEW + MARGIN, 44)     # "saved episode_0007", over the views
-PROMPT_RECT = NOTICE_RECT.move(0, 54)                            # "esc again: quit ..."
+PROMPT_RECT = pygame.Rect(MARGIN, NOTICE_RECT.bottom + 10, NOTICE_RECT.width, 62)   # "esc again: quit ..."
+QUIT_PROMPT = ("esc again: quit and discard this take", "any other key: go on")
 
+MOTION_HINT = "W/S A/D Q/E: move   Z / X: close / open   "       # keyboard only: the SpaceMouse moves itself
 HINTS = {
     READY: "space: start recording   r: new scene   + / -: speed   h: help   esc: quit",
-    RECORDING: "space: stop   backspace: discard   r: discard, new scene   h: help   esc: quit",
-    REVIEW: "enter: save   backspace: discard   m: mark success / failure   esc: quit",
+    RECORDING: "space: stop   backspace: discard   r: new scene   h: help   esc: quit",
+    REVIEW: "enter: save   backspace: discard   m: mark / unmark success   esc: quit",
 }
 SPACEMOUSE_HINTS = {READY: "right button: start", RECORDING: "right: stop   left: gripper",
                     REVIEW: "right button: save   left: discard"}
@@ -95,6 +97,7 @@ class Status:
     notice: tuple[str, tuple[int, int, int]] | None = None    # "saved episode_0007", green; shown a moment
     confirm_quit: bool = False    # Esc was pressed once while a take is unsaved
     spacemouse: bool = False
+    goal: str = ""                # the task's summary: what success means
 
 
 @dataclass
@@ -281,6 +284,8 @@ def draw_status(surface, fonts, x, y, frame: Frame, status: Status) -> list[Elem
         ("speed", f"speed x{status.speed:g}", FG, fonts.normal),
         ("message", status.message, AMBER, fonts.normal),
     ]
+    goal = wrap(fonts.small, f"goal: {status.goal}", SIZE[0] - x - MARGIN) if status.goal else []
+    lines[1:1] = [(f"goal:{k}", text, DIM, fonts.small) for k, text in enumerate(goal)]
     for name, text, color, font in lines:
         rect = _text(surface, font, text, (x, y), color)
         out.append(Element(name, rect, text))
@@ -288,13 +293,31 @@ def draw_status(surface, fonts, x, y, frame: Frame, status: Status) -> list[Elem
     return out
 
 
-def draw_banner(surface, fonts, text, color, rect, name) -> Element:
+def draw_banner(surface, fonts, text, color, rect, name, second: str = "") -> Element:
+    """A framed line over the views (and a smaller second line); the text is shrunk to the
+    normal font where the big one would run past the frame."""
     shade = pygame.Surface(rect.size, pygame.SRCALPHA)
     shade.fill((0, 0, 0, 200))
     surface.blit(shade, rect)
     pygame.draw.rect(surface, color, rect, 2)
-    _text(surface, fonts.big, text, (rect.centerx, rect.y + 11), color, center=True)
-    return Element(name, rect, text)
+    font = fonts.big if fonts.big.size(text)[0] <= rect.width - 16 else fonts.normal
+    _text(surface, font, text, (rect.centerx, rect.y + 11), color, center=True)
+    if second:
+        _text(surface, fonts.normal, second, (rect.centerx, rect.y + 38), color, center=True)
+    return Element(name, rect, f"{text}   {second}" if second else text)
+
+
+def wrap(font, text: str, width: int) -> list[str]:
+    """`text` in lines no wider than `width` pixels, broken at spaces."""
+    lines, line = [], ""
+    for word in text.split():
+        trial = f"{line} {word}".strip()
+        if line and font.size(trial)[0] > width:
+            lines.append(line)
+            line = word
+        else:
+            line = trial
+    return lines + ([line] if line else [])
 
 
 def draw(surface, fonts: Fonts, frame: Frame, status: Status,
@@ -316,14 +339,15 @@ def draw(surface, fonts: Fonts, frame: Frame, status: Status,
     sx = 2 * VIEW + 3 * MARGIN
     out += draw_status(surface, fonts, sx, MARGIN + 2, frame, status)
     out += draw_top_view(surface, fonts, sx + 10, y + 40, frame)
-    hint = HINTS[status.state] + (f"   |   {SPACEMOUSE_HINTS[status.state]}" if status.spacemouse else "")
+    moving = status.state != REVIEW and not status.spacemouse
+    hint = (MOTION_HINT if moving else "") + HINTS[status.state] + (
+        f"   |   {SPACEMOUSE_HINTS[status.state]}" if status.spacemouse else "")
     hint_color = GREEN if status.state == REVIEW else DIM
     out.append(Element("hints", _text(surface, fonts.normal, hint, (MARGIN, SIZE[1] - 24), hint_color), hint))
     if status.notice is not None:
         out.append(draw_banner(surface, fonts, status.notice[0], status.notice[1], NOTICE_RECT, "notice"))
     if status.confirm_quit:
-        out.append(draw_banner(surface, fonts, "esc again: quit and discard this take   any other key: go on",
-                               RED, PROMPT_RECT, "confirm_quit"))
+        out.append(draw_banner(surface, fonts, QUIT_PROMPT[0], RED, PROMPT_RECT, "confirm_quit", QUIT_PROMPT[1]))
     if help_rows:
         overlay = pygame.Surface(SIZE, pygame.SRCALPHA)
         overlay.fill((0, 0, 0, 215))

@@ -96,7 +96,7 @@ class Session:
         loop = EpisodeLoop(self.world, self.task, seed, None if self.watch else self.device,
                            stop_after_success_s=None if self.watch else 1.0)
         status = Status(self.task.title, self.ds.count + 1, self.cfg.episodes, speed=self.keyboard.speed_scale,
-                        spacemouse=self.spacemouse is not None)
+                        spacemouse=self.spacemouse is not None, goal=self.task.summary)
         take = Take(seed, loop, status)
         if self.watch:
             self._start_recording(take)
