@@ -86,6 +86,18 @@ def test_m_marks_and_a_second_m_unmarks(tmp_path, monkeypatch):
     assert marks[7:9] == [True, None] and marks[17] is True           # marked, unmarked; marked
 
 
+def test_the_save_that_completes_the_dataset_is_shown_before_the_window_closes(tmp_path, monkeypatch):
+    from workbench.teleop.window import TeleopWindow
+    notices, draw = [], TeleopWindow.draw
+    monkeypatch.setattr(TeleopWindow, "draw", lambda self, frame, status: (notices.append(status.notice),
+                                                                           draw(self, frame, status))[1])
+    cfg = CollectConfig(task="pick_cup", out=tmp_path / "ds", episodes=1, device="keyboard", image_size=16)
+    script = {2: [(pygame.K_SPACE, True)], 5: [(pygame.K_SPACE, True)], 6: [(pygame.K_RETURN, True)]}
+    summary = collect_teleop(cfg, realtime=False, frame_hook=_script(script), max_frames=30)
+    assert summary["saved"] == 1
+    assert notices[-1] == ("saved episode_0000: all 1 episodes recorded", hud.GREEN)
+
+
 def test_quitting_mid_episode_saves_nothing(tmp_path):
     cfg = CollectConfig(task="pick_cup", out=tmp_path / "ds", episodes=2, device="keyboard", image_size=16)
     script = {1: [(pygame.K_SPACE, True)], 8: [(pygame.K_ESCAPE, True)], 9: [(pygame.K_ESCAPE, True)]}

@@ -162,6 +162,15 @@ class Session:
                 take.pending.append("return" if loop.result().success else "backspace")
         return True
 
+    def last_word(self, take: Take, rate: LoopRate, realtime: bool) -> None:
+        """The save that completes the dataset stays on screen (the window would close at once):
+        "saved episode_0049: all 50 episodes recorded", for NOTICE_S."""
+        self.announce(f"{self.notice[0]}: all {self.cfg.episodes} episodes recorded", GREEN)
+        take.status.notice = self.notice
+        self.window.draw(world_frame(self.world, take.loop, rate), take.status)
+        if realtime:
+            time.sleep(max(0.0, self.notice_until - time.monotonic()))
+
     def end_take(self, take: Take) -> None:
         """The scene is over: an unsaved take is thrown away and counted; the next scene is a new placement."""
         if take.recorder is not None:
@@ -226,6 +235,8 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
                 if realtime:
                     clock.tick(world.config.control_hz)
             session.end_take(take)
+            if ds.count >= cfg.episodes and take.status.notice is not None:
+                session.last_word(take, rate, realtime)
     finally:
         world.close()
         window.close()
