@@ -153,6 +153,20 @@ def test_hints_name_the_motion_keys_and_the_goal_and_prompts_fit_their_frame():
     assert "W/S" not in el["hints"].text and "right: stop" in el["hints"].text
 
 
+def test_close_compass_arrows_keep_their_heads_and_labels_apart():
+    """The front camera sees +x and +y about 30 degrees apart (W at 19, A at -13 degrees)."""
+    arrows = {"hand": [("W", "S", (0.0, 1.0)), ("A", "D", (1.0, 0.0)), ("Q", "E", None)],
+              "front": [("W", "S", (0.94, 0.33)), ("A", "D", (0.98, -0.22)), ("Q", "E", (0.01, -1.0))]}
+    _, el = _render(_frame(arrows=arrows))
+    w, a = el["arrow:front:W"].rect, el["arrow:front:A"].rect
+    assert not w.colliderect(a)
+    centre = np.array(el["view:front"].rect.bottomright) - 46
+    assert np.linalg.norm(np.array(a.center) - centre) < np.linalg.norm(np.array(w.center) - centre) - 6   # A shorter
+    hw, ha = el["arrow:hand:W"].rect, el["arrow:hand:A"].rect          # 90 degrees apart: both full length
+    hc = np.array(el["view:hand"].rect.bottomright) - 46
+    assert abs(np.linalg.norm(np.array(hw.center) - hc) - np.linalg.norm(np.array(ha.center) - hc)) < 3
+
+
 def test_loop_rate_and_real_time_factor():
     rate = LoopRate(control_hz=30)
     assert rate.fps is None

@@ -149,16 +149,21 @@ def draw_view(surface, fonts, name, image, arrows, x, y) -> list[Element]:
     backdrop = pygame.Surface((88, 88), pygame.SRCALPHA)
     pygame.draw.circle(backdrop, (0, 0, 0, 150), (44, 44), 44)
     surface.blit(backdrop, (int(c[0]) - 44, int(c[1]) - 44))
-    depth = []
+    depth, drawn = [], []
     for plus, minus, direction in arrows:
         if direction is None:
             depth.append(f"{plus}/{minus}")
             continue
         d = np.asarray(direction, dtype=float)
-        _arrow(surface, c - 22 * d, c + 22 * d, AMBER)
-        rect = _text(surface, fonts.small, plus, c + 33 * d - (4, 6), FG)
-        _text(surface, fonts.small, minus, c - 33 * d - (4, 6), DIM)
+        # An oblique view can show two axes close together (the front camera: W and A ~30 deg
+        # apart); the later arrow is then drawn shorter, so heads and labels do not overlap.
+        near = any(abs(float(d @ e)) > math.cos(math.radians(45)) for e in drawn)
+        arm, label = (13, 21) if near else (22, 33)
+        _arrow(surface, c - arm * d, c + arm * d, AMBER)
+        rect = _text(surface, fonts.small, plus, c + label * d - (4, 6), FG)
+        _text(surface, fonts.small, minus, c - label * d - (4, 6), DIM)
         out.append(Element(f"arrow:{name}:{plus}", rect, plus))
+        drawn.append(d)
     if depth:
         rect = _text(surface, fonts.small, f"{' '.join(depth)}: toward / away", (x + 4, y + VIEW - 18), AMBER)
         out.append(Element(f"depth:{name}", rect, " ".join(depth)))
