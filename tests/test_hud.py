@@ -167,6 +167,23 @@ def test_close_compass_arrows_keep_their_heads_and_labels_apart():
     assert abs(np.linalg.norm(np.array(hw.center) - hc) - np.linalg.norm(np.array(ha.center) - hc)) < 3
 
 
+def test_bars_name_their_fingertip_and_channel():
+    channels = {"tactile": [f"left_tactile_cell_{k}" for k in range(3)],
+                "proximity": ["left_proximity_0_inner_distal", "left_proximity_1_inner_middle",
+                              "left_proximity_2_inner_proximal", "left_proximity_3_tip_center",
+                              "left_proximity_4_tip_inward", "left_proximity_5_outer"]}
+    _, el = _render(_frame(channels=channels))
+    assert el["title:tactile"].text == "tactile, left tip [AD]" and el["title:proximity"].text == "proximity, left tip [AD]"
+    assert [el[f"label:tactile:{k}"].text for k in range(3)] == ["c0", "c1", "c2"]
+    assert [el[f"label:proximity:{k}"].text for k in range(6)] == ["in-d", "in-m", "in-p", "tip", "tip-in", "out"]
+    for m, n in (("tactile", 3), ("proximity", 6)):
+        for k in range(n):                       # each name above its own bar, none over the next
+            label, bar = el[f"label:{m}:{k}"].rect, el[f"bar:{m}:{k}"].rect
+            assert label.bottom <= bar.top and abs(label.centerx - bar.centerx) <= 1
+            assert k == n - 1 or label.right < el[f"label:{m}:{k + 1}"].rect.left
+    assert not el["title:tactile"].rect.colliderect(el["title:proximity"].rect)
+
+
 def test_loop_rate_and_real_time_factor():
     rate = LoopRate(control_hz=30)
     assert rate.fps is None

@@ -80,6 +80,7 @@ class Frame:
     time_left_s: float | None = None
     fps: float | None = None
     realtime_factor: float | None = None           # simulated seconds per wall second; None while paused
+    channels: dict[str, list[str]] = field(default_factory=dict)   # modality -> link/frame of each channel
 
 
 @dataclass
@@ -170,13 +171,36 @@ def draw_view(surface, fonts, name, image, arrows, x, y) -> list[Element]:
     return out
 
 
-def draw_bars(surface, fonts, name, x, y, counts, resting, threshold=None) -> list[Element]:
-    """One bar per channel (rise above resting, log scale), one raw count centred under each."""
+SHORT = {"inner": "in", "distal": "d", "middle": "m", "proximal": "p", "center": "", "inward": "in", "outer": "out"}
+
+
+def channel_labels(names: list[str], modality: str) -> tuple[str, list[str]]:
+    """("left", ["c0", ...]): the finger and a short name per channel, from the sensor's link /
+    frame names ("left_tactile_cell_0" -> "c0", "left_proximity_1_inner_middle" -> "in-m")."""
+    fingers = sorted({n.split("_")[0] for n in names})
+    labels = []
+    for n in names:
+        words = n.split("_")[2:] if n.split("_")[1:2] == [modality] else n.split("_")[1:]
+        if words[:1] == ["cell"]:
+            labels.append("c" + "".join(words[1:]))
+        else:
+            labels.append("-".join(w for w in (SHORT.get(w, w) for w in words if not w.isdigit()) if w))
+    return "/".join(fingers), labels
+
+
+def draw_bars(surface, fonts, name, x, y, counts, resting, threshold=None, names=None) -> list[Element]:
+    """One bar per channel (rise above resting, log scale) with the channel's name above it (the
+    fingertip in the title) and its raw count centred under it."""
     out = []
-    _text(surface, fonts.small, f"{name} [AD]", (x, y), DIM)
-    top = y + 20
+    finger, labels = channel_labels(names, name) if names else ("", [])
+    title = f"{name}, {finger} tip [AD]" if finger else f"{name} [AD]"
+    out.append(Element(f"title:{name}", _text(surface, fonts.small, title, (x, y), DIM), title))
+    top = y + 34
     for k, (v, rest) in enumerate(zip(counts, resting)):
         bx = x + k * BAR_PITCH
+        if k < len(labels):
+            rect = _text(surface, fonts.small, labels[k], (bx + BAR_W // 2, y + 17), DIM, center=True)
+            out.append(Element(f"label:{name}:{k}", rect, labels[k]))
         bar = pygame.Rect(bx, top, BAR_W, BAR_H)
         pygame.draw.rect(surface, PANEL, bar)
         for tick in TICKS_AD:
@@ -336,11 +360,13 @@ def draw(surface, fonts: Fonts, frame: Frame, status: Status,
     y = VIEW + 2 * MARGIN
     tactile_x = 40
     proximity_x = tactile_x + 3 * BAR_PITCH + 30
-    out += draw_bars(surface, fonts, "tactile", tactile_x, y, frame.tactile, frame.tactile_rest, CONTACT_THRESHOLD_AD)
-    out += draw_bars(surface, fonts, "proximity", proximity_x, y, frame.proximity, frame.proximity_rest)
+    out += draw_bars(surface, fonts, "tactile", tactile_x, y, frame.tactile, frame.tactile_rest, CONTACT_THRESHOLD_AD,
+                     frame.channels.get("tactile"))
+    out += draw_bars(surface, fonts, "proximity", proximity_x, y, frame.proximity, frame.proximity_rest,
+                     names=frame.channels.get("proximity"))
     out += draw_gripper(surface, fonts, proximity_x + 6 * BAR_PITCH, y, frame)
     _text(surface, fonts.small, f"bars: rise above resting, log scale   amber: contact (rest + {CONTACT_THRESHOLD_AD})"
-          "   magenta: saturated (4095)", (MARGIN, y + BAR_H + 46), DIM)
+          "   magenta: saturated (4095)", (MARGIN, y + BAR_H + 58), DIM)
     sx = 2 * VIEW + 3 * MARGIN
     out += draw_status(surface, fonts, sx, MARGIN + 2, frame, status)
     out += draw_top_view(surface, fonts, sx + 10, y + 40, frame)

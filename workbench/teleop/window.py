@@ -91,7 +91,8 @@ def world_frame(world: World, loop: EpisodeLoop, rate: LoopRate) -> Frame:
         tcp=pose[:3, 3], finger_axis=tuple(axis / max(np.linalg.norm(axis), 1e-9)),
         height=float(pose[2, 3] - TABLE_TOP), contacts=world.finger_contacts(), objects=world.objects_from_above(),
         time_left_s=(loop.limit - loop.t) / world.config.control_hz, fps=rate.fps,
-        realtime_factor=rate.realtime_factor)
+        realtime_factor=rate.realtime_factor,
+        channels={s.name: list(s.calibration().get("cells") or s.calibration().get("frames") or []) for s in world.sensors})
 
 
 class TeleopWindow:
