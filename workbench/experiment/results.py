@@ -63,8 +63,7 @@ def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: flo
                 valid = {**_rate(v["successes"], v["trials"]), "seeds": v["seeds"]}
             policies.append({
                 "condition": c, "seed": seed, "success_rate": report["success_rate"], "successes": report["successes"],
-                "trials": report["trials"], **{k: v for k, v in _rate(report["successes"], report["trials"]).items()
-                                              if k == "wilson95_pct"},
+                "trials": report["trials"], "wilson95_pct": _rate(report["successes"], report["trials"])["wilson95_pct"],
                 "epochs": report.get("epochs"),
                 "train_s": timings.get(f"train {c} s{seed}", {}).get("seconds"), "eval_s": report.get("wall_s"),
                 "policy": _rel(lay.policy(c, seed), cfg.out), "rollouts": _rel(lay.rollouts(c, seed), cfg.out),
