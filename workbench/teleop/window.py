@@ -92,7 +92,12 @@ def world_frame(world: World, loop: EpisodeLoop, rate: LoopRate) -> Frame:
         height=float(pose[2, 3] - TABLE_TOP), contacts=world.finger_contacts(), objects=world.objects_from_above(),
         time_left_s=(loop.limit - loop.t) / world.config.control_hz, fps=rate.fps,
         realtime_factor=rate.realtime_factor,
-        channels={s.name: list(s.calibration().get("cells") or s.calibration().get("frames") or []) for s in world.sensors})
+        channels={s.name: _channel_names(s.calibration()) for s in world.sensors})
+
+
+def _channel_names(calibration: dict) -> list[str]:
+    """The links (tactile cells) or frames (proximity emitters) a sensor's channels read."""
+    return list(calibration.get("cells") or calibration.get("frames") or [])
 
 
 class TeleopWindow:
