@@ -20,3 +20,10 @@ def test_bench_experts_pretrain_and_policy_run_at_tiny_sizes():
     assert [r["method"] for r in pretrain] == ["propra", "image"] and all(r["samples_per_s"] > 0 for r in pretrain)
     predict, fit = bench_policy(predictions=1, train_steps=1, presets=("quick",))
     assert predict["median_ms"] > 0 and fit["samples_per_s"] > 0 and predict["parameters"] == fit["parameters"]
+
+
+def test_bench_teleop_times_a_whole_take_through_contact():
+    from workbench.teleop.bench import bench_teleop
+    (row,) = bench_teleop(sizes=(16,))
+    assert row["name"] == "teleop 16 px" and row["frames"] > 200 and row["fps_in_contact"] is not None
+    assert all(row[f"{part}_ms"] > 0 for part in ("world_step", "bag_write", "hud_draw"))

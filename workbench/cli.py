@@ -242,6 +242,9 @@ def _cmd_bench(args) -> int:
         results += bench_pretrain()
     if args.what in ("policy", "all"):
         results += bench_policy()
+    if args.what in ("teleop", "all"):
+        from .teleop.bench import bench_teleop
+        results += bench_teleop()
     if args.json:
         print(json.dumps(results, indent=2))
     else:
@@ -251,7 +254,8 @@ def _cmd_bench(args) -> int:
                  if "samples_per_s" in r and "preset" in r]
         policy = [{k: r.get(k, "") for k in ("name", "median_ms", "p95_ms", "samples_per_s", "parameters")}
                   for r in results if r.get("name", "").startswith("policy")]
-        for rows in (sims, experts, learn, policy):
+        teleop = [r for r in results if r.get("name", "").startswith("teleop")]
+        for rows in (sims, experts, learn, policy, teleop):
             if rows:
                 _print_table(rows)
     return 0
@@ -426,10 +430,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="processes for collection and rollouts (default 2)")
     _add_rerun_flags(run)
     bench = sub.add_parser("bench", help="speed benchmarks")
-    bench.add_argument("what", choices=["sim", "experts", "pretrain", "policy", "all"],
+    bench.add_argument("what", choices=["sim", "experts", "pretrain", "policy", "teleop", "all"],
                        help="sim: control steps/s; experts: scripted-expert success and episode statistics; "
                             "pretrain: training samples/s, loading share and peak memory; "
-                            "policy: prediction latency (one core) and training samples/s")
+                            "policy: prediction latency (one core) and training samples/s; "
+                            "teleop: the window's loop per image size, part by part, through a scripted take")
     bench.add_argument("--json", action="store_true", help="print a JSON list instead of a table")
     bench.add_argument("--steps", type=int_range(1), default=300,
                        help="sim: control steps per configuration (default 300)")
