@@ -185,11 +185,10 @@ class RunPlan:
                     stages.append(v)
         for seed in cfg.seed_list:
             for m in cfg.methods:
-                holdout = lay.holdout(m, seed, cfg.ordered)
                 c = "propra" if "propra" in cfg.conditions else m
                 a = Stage("analyze", f"analyze {m} s{seed}", COST["analyze"], subject=m, seed=seed,
                           deps=[pretrain[m, seed], evals[c, seed], probe])
-                a.status = "skip" if self._analyze_done(m, seed, holdout) and _all_skipped(a.deps) else "run"
+                a.status = "skip" if self._analyze_done(m, seed) and _all_skipped(a.deps) else "run"
                 stages.append(a)
         return stages
 
@@ -227,15 +226,21 @@ class RunPlan:
         return all(report.get(k) == v for k, v in expected.items()) and rows is not None and len(rows) == len(
             report.get("per_trial", ())) == self.cfg.trials
 
-    def holdout_spec(self, holdout: Path) -> dict:
-        rows = index_rows(holdout) or []
-        return {"data": str(holdout.resolve()), "episodes": len(rows),
+    @staticmethod
+    def folder_spec(folder: Path) -> dict:
+        rows = index_rows(folder) or []
+        return {"data": str(folder.resolve()), "episodes": len(rows),
                 "in_contact": sum(1 for r in rows if (r.get("contact_onset") or 0) >= 2)}
 
-    def _analyze_done(self, method: str, seed: int, holdout: Path) -> bool:
+    def analyze_inputs(self, method: str, seed: int) -> dict:
+        """What an analyze stage reads, as its output records it: the rollouts it probes as holdout
+        and the held-out demonstrations; an output that records other inputs is redone."""
+        return {"holdout": self.folder_spec(self.layout.holdout(method, seed, self.cfg.ordered)),
+                "data": self.folder_spec(self.layout.probe_data)}
+
+    def _analyze_done(self, method: str, seed: int) -> bool:
         result = read_or_none(self.layout.analyze(method, seed), {**ANALYZE_FIELDS, "pipeline": {"holdout": dict}})
-        return result is not None and result.get("pipeline", {}) == {
-            "holdout": self.holdout_spec(holdout), "data": self.holdout_spec(self.layout.probe_data)}
+        return result is not None and result.get("pipeline", {}) == self.analyze_inputs(method, seed)
 
 def _all_skipped(stages: list[Stage]) -> bool:
     return all(s.status == "skip" for s in stages)

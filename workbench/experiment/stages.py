@@ -75,7 +75,8 @@ def _analyze(plan: RunPlan, stage: Stage) -> None:
     from ..learn.probes import analyze
     method, seed = stage.subject, stage.seed
     holdout = plan.layout.holdout(method, seed, plan.cfg.ordered)
-    spec = plan.holdout_spec(holdout)
+    inputs = plan.analyze_inputs(method, seed)
+    spec = inputs["holdout"]
     use = holdout if spec["in_contact"] else None       # the probe needs rollouts that reached contact
     try:
         result = analyze(plan.layout.pretrain(method, seed), plan.layout.probe_data, use)
@@ -85,7 +86,7 @@ def _analyze(plan: RunPlan, stage: Stage) -> None:
     if use is None:
         result["notes"].append(f"holdout probe skipped: none of the {spec['episodes']} rollouts in "
                                f"{holdout} reached contact")
-    result["pipeline"] = {"holdout": spec, "data": plan.holdout_spec(plan.layout.probe_data)}
+    result["pipeline"] = inputs
     path = plan.layout.analyze(method, seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_json(path, result)

@@ -20,8 +20,9 @@ def bench_teleop(sizes: tuple[int, ...] = (96, 224), seed: int = 0, max_steps: i
     os.environ["SDL_VIDEODRIVER"] = "dummy"           # before pygame opens a display: no window is shown
     from ..record.collect import EpisodeRecorder, make_world
     from ..record.episode import EpisodeLoop
+    from ..sim.phases import CONTACT_THRESHOLD_AD
     from ..tasks import load_task
-    from .hud import draw
+    from .hud import RECORDING, Status, draw
     from .window import LoopRate, TeleopWindow, world_frame
 
     task = load_task("pick_cup")
@@ -42,7 +43,8 @@ def bench_teleop(sizes: tuple[int, ...] = (96, 224), seed: int = 0, max_steps: i
                     t1 = time.perf_counter()
                     recorder(obs, action)
                     t2 = time.perf_counter()
-                    draw(window.screen, window.fonts, world_frame(world, loop, rate), _status(task, loop))
+                    status = Status(task.title, 1, 1, state=RECORDING, step=loop.t, goal=task.summary)
+                    draw(window.screen, window.fonts, world_frame(world, loop, rate), status)
                     t3 = time.perf_counter()
                     window.pg.display.flip()
                     t4 = time.perf_counter()
@@ -51,7 +53,7 @@ def bench_teleop(sizes: tuple[int, ...] = (96, 224), seed: int = 0, max_steps: i
                         parts[name].append(dt)
                     frame_s.append(t4 - t0)
                     touching.append(bool(recorder.tactile) and float(np.max(np.abs(
-                        recorder.tactile[-1] - recorder.resting["tactile"]))) > 150)
+                        recorder.tactile[-1] - recorder.resting["tactile"]))) > CONTACT_THRESHOLD_AD)
                 recorder.abort()
         finally:
             window.close()
@@ -65,7 +67,3 @@ def bench_teleop(sizes: tuple[int, ...] = (96, 224), seed: int = 0, max_steps: i
         rows.append(row)
     return rows
 
-
-def _status(task, loop):
-    from .hud import RECORDING, Status
-    return Status(task.title, 1, 1, state=RECORDING, step=loop.t, goal=task.summary)
