@@ -24,6 +24,13 @@ class Device(abc.ABC):
         """The command for this control step."""
 
     @property
+    def wants_images(self) -> bool:
+        """Whether the next observation's camera images will be read. A device that reads them
+        only now and then (a policy predicting a chunk every k steps) says so, and a rollout
+        that records nothing renders only those steps: rendering is the simulation's largest cost."""
+        return True
+
+    @property
     def done(self) -> bool:
         """True once the device has nothing more to do this episode (a finished expert plan)."""
         return False

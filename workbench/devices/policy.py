@@ -29,6 +29,7 @@ from ..data.state import state_features
 from ..learn.samples import ZERO_POINT_SAMPLES
 from ..sim.sensors import SampleBuffer
 from ..sim.world import GRIPPER_MAX, JointCommand, Observation
+from ..utils.errors import WorkbenchError
 from .base import Device
 
 
@@ -72,6 +73,8 @@ class PolicyDevice(Device):
     def _model_input(self, obs: Observation) -> dict:
         """The current observation as the model's [1, ...] input (raw units)."""
         images = {}
+        if not obs.images:
+            raise WorkbenchError(f"step {obs.step}: the policy predicts, but the observation was not rendered")
         for cam in self.cfg.cameras:
             rgb = decode_image(encode_image(obs.images[cam], self.image_format))
             images[cam] = torch.from_numpy(resize_images(rgb[None], self.cfg.image_size).copy())
@@ -83,6 +86,10 @@ class PolicyDevice(Device):
                 h = h - np.mean(self.first[m], axis=0)
             out[m] = torch.from_numpy(h)[None]
         return out
+
+    @property
+    def wants_images(self) -> bool:
+        return not self.queue                       # the next step predicts a new chunk
 
     def get_action(self, obs: Observation) -> JointCommand:
         self._remember(obs)

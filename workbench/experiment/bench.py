@@ -180,7 +180,7 @@ def bench_pretrain(steps: int = 5, presets: tuple[str, ...] = ("quick", "paper")
 
 def _policy_figures(args: tuple[str, int, int]) -> list[dict]:
     """One preset's policy with random weights: the latency of one chunk prediction (observation
-    encoding + 8 DDIM steps) on one core, and training samples/s on the machine's threads."""
+    encoding + 8 DDIM steps) on one core, and training steps/s and samples/s on the machine's threads."""
     import torch
 
     from ..learn.policy import PRESETS, DiffusionPolicy, PolicyShapes
@@ -211,23 +211,43 @@ def _policy_figures(args: tuple[str, int, int]) -> list[dict]:
         if k >= 2:                                # two warm-up calls
             times.append(time.perf_counter() - start)
     torch.set_num_threads(threads)
-    model.train()
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr)
-    batch, actions, elapsed = obs(cfg.batch), torch.rand(cfg.batch, cfg.horizon, 7) * 2 - 1, 0.0
-    for k in range(train_steps + 1):
-        start = time.perf_counter()
-        loss = model.loss(batch, actions)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-        if k:
-            elapsed += time.perf_counter() - start
+    elapsed, steps = _train_figures(model, train_steps, sensors.history)
     ms = np.array(times) * 1000
     return [{"name": f"policy {preset} predict (1 core, {cfg.inference_steps} DDIM steps)",
              "median_ms": round(float(np.median(ms)), 1), "p95_ms": round(float(np.percentile(ms, 95)), 1),
              "parameters": params},
             {"name": f"policy {preset} train ({threads} threads, batch {cfg.batch})",
-             "samples_per_s": round(train_steps * cfg.batch / elapsed, 1), "parameters": params}]
+             "steps_per_s": round(steps / elapsed, 2), "samples_per_s": round(steps * cfg.batch / elapsed, 1),
+             "parameters": params}]
+
+
+def _train_figures(model, steps: int, history: int) -> tuple[float, int]:
+    """Seconds for `steps` optimiser steps of `workbench train`'s own step (batch assembly with the
+    random shift, loss, backward, AdamW, LR schedule, EMA) on synthetic data, after one warm-up."""
+    import torch
+
+    from ..learn.train import PolicyData, autocast_for, optimiser, train_step
+
+    cfg, shapes = model.cfg, model.shapes
+    n, s, rng = 4 * cfg.batch, cfg.image_size, np.random.default_rng(0)
+    data = PolicyData(images={c: rng.integers(0, 255, (n, s, s, 3), dtype=np.uint8) for c in cfg.cameras},
+                      state=rng.standard_normal((n, shapes.state_dim), dtype=np.float32),
+                      joints=rng.standard_normal((n, 8), dtype=np.float32),
+                      sensors={m: rng.standard_normal((n, history, sc.channels), dtype=np.float32)
+                               for m, sc in shapes.sensors.items()},
+                      action=rng.standard_normal((n, shapes.action_dim), dtype=np.float32),
+                      chunks=np.minimum(np.arange(n)[:, None] + np.arange(cfg.horizon), n - 1), episode=np.zeros(n, int))
+    model.train()
+    dev, gen = torch.device("cpu"), torch.Generator().manual_seed(0)
+    opt, sched, ema = optimiser(model, steps + 1)
+    autocast, elapsed = autocast_for(dev), 0.0
+    for k in range(steps + 1):
+        idx = rng.choice(n, cfg.batch, replace=False)
+        start = time.perf_counter()
+        float(train_step(model, opt, sched, ema, data, idx, gen, dev, autocast))
+        if k:
+            elapsed += time.perf_counter() - start
+    return elapsed, steps
 
 
 def bench_policy(predictions: int = 30, train_steps: int = 10, presets: tuple[str, ...] = ("quick", "paper")) -> list[dict]:

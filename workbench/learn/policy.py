@@ -29,6 +29,7 @@ episode's zero point) -> the encoder run's mean/std, actions (or offsets) <-> [-
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import asdict, dataclass, field
 
@@ -89,9 +90,11 @@ PRESETS = {
     # The paper's numbers: DiT-style policy, ResNet-18-GN per camera at 224 px, batch 64, 1000 epochs.
     "paper": PolicyConfig(),
     # Sized for a 2-core CPU (README lists every deviation).
+    # No dropout, one noise draw per observation and batch 128: twice the samples/s of dropout 0.1,
+    # two draws and batch 64 (bench policy, issue 18), at the same 7 epochs.
     "quick": PolicyConfig(image_size=64, image_encoder="cnn", image_pool="keypoints", random_shift=4, hidden=128,
-                          heads=4, ff=256, layers=3, epochs=7, batch=64, lr=1e-3, betas=(0.9, 0.999),
-                          warmup_steps=200, noise_per_obs=2, relative_actions=True, sensor_preset="quick"),
+                          heads=4, ff=256, layers=3, dropout=0.0, epochs=7, batch=128, lr=1e-3, betas=(0.9, 0.999),
+                          warmup_steps=200, noise_per_obs=1, relative_actions=True, sensor_preset="quick"),
 }
 
 
@@ -145,7 +148,9 @@ class CameraEncoder(nn.Module):
 
     def __init__(self, cfg: PolicyConfig):
         super().__init__()
-        self.backbone = ResNet18GN() if cfg.image_encoder == "resnet18" else SmallCNN()
+        # channels-last: oneDNN's convolutions skip a layout conversion (a third faster on CPU here)
+        self.backbone = (ResNet18GN() if cfg.image_encoder == "resnet18" else SmallCNN()).to(
+            memory_format=torch.channels_last)
         width = self.backbone.out_dim
         self.pool = SpatialKeypoints(width) if cfg.image_pool == "keypoints" else None
         self.project = nn.Linear(64 if self.pool is not None else width, cfg.hidden)
@@ -153,7 +158,8 @@ class CameraEncoder(nn.Module):
         self.register_buffer("std", IMAGENET_STD.clone(), persistent=False)
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        x = (images.permute(0, 3, 1, 2).float() / 255.0 - self.mean) / self.std
+        x = ((images.permute(0, 3, 1, 2).float() / 255.0 - self.mean) / self.std).contiguous(
+            memory_format=torch.channels_last)
         if isinstance(self.backbone, ResNet18GN):
             features = self.backbone.feature_map(x)
         else:
@@ -164,14 +170,16 @@ class CameraEncoder(nn.Module):
 
 def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
     """[B, S, S, 3] uint8: each image shifted by up to `pad` pixels (edge-replicated), as DrQ and
-    Diffusion Policy's crops do, so 50 demonstrations do not pin the policy to exact pixels."""
+    Diffusion Policy's crops do, so 50 demonstrations do not pin the policy to exact pixels.
+    One gather for the whole batch: an edge-replicated pad is a clamped index."""
     if pad <= 0:
         return images
     b, s = images.shape[0], images.shape[1]
-    x = nn.functional.pad(images.permute(0, 3, 1, 2).float(), (pad,) * 4, mode="replicate")
-    offsets = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator)
-    out = torch.stack([x[i, :, dy:dy + s, dx:dx + s] for i, (dy, dx) in enumerate(offsets.tolist())])
-    return out.permute(0, 2, 3, 1).to(images.dtype)
+    offsets = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator) - pad
+    span = torch.arange(s)
+    rows = (offsets[:, :1] + span).clamp_(0, s - 1)                          # [B, S]
+    cols = (offsets[:, 1:] + span).clamp_(0, s - 1)
+    return images[torch.arange(b)[:, None, None], rows[:, :, None], cols[:, None, :]]
 
 
 # --- observation tokenizer and encoder ---------------------------------------------------------
@@ -184,7 +192,10 @@ class ObservationEncoder(nn.Module):
         super().__init__()
         self.cameras = nn.ModuleDict({c: CameraEncoder(cfg) for c in cfg.cameras})
         self.state = nn.Sequential(nn.Dropout(cfg.dropout), nn.Linear(state_dim, cfg.hidden))
-        self.sensors = nn.ModuleDict({m: SensorEncoder(sc) for m, sc in sensors.items()})
+        # The policy's dropout also rules the transferred encoders while they are fine-tuned: it is
+        # a training choice, not part of their weights.
+        self.sensors = nn.ModuleDict({m: SensorEncoder(dataclasses.replace(sc, dropout=cfg.dropout))
+                                      for m, sc in sensors.items()})
         self.sensor_project = nn.ModuleDict({m: nn.Linear(sc.embed, cfg.hidden) for m, sc in sensors.items()})
         n_tokens = len(cfg.cameras) + 1 + len(sensors)
         self.token_type = nn.Parameter(torch.randn(n_tokens, cfg.hidden) * 0.02)
@@ -393,10 +404,12 @@ class EMA:
 
     @torch.no_grad()
     def update(self, model: nn.Module) -> None:
+        """One fused lerp over every floating tensor (a per-tensor loop cost ~10 % of a CPU step)."""
         self.step += 1
-        d = self.decay()
-        for k, v in model.state_dict().items():
-            if v.dtype.is_floating_point:
-                self.shadow[k].mul_(d).add_(v.detach().float(), alpha=1 - d)
-            else:
+        state = model.state_dict(keep_vars=False)
+        floats = [k for k, v in state.items() if v.dtype.is_floating_point]
+        torch._foreach_lerp_([self.shadow[k] for k in floats], [state[k].float() for k in floats],
+                             1 - self.decay())
+        for k, v in state.items():
+            if not v.dtype.is_floating_point:
                 self.shadow[k].copy_(v)

@@ -246,9 +246,7 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     model = build_policy(cfg, pdata, sensors, seed).to(dev)
     steps_per_epoch = math.ceil(len(pdata) / cfg.batch)
     total_steps = cfg.epochs * steps_per_epoch
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg.warmup_steps, total_steps))
-    ema = EMA(model, cfg.ema_power, cfg.ema_max)
+    opt, sched, ema = optimiser(model, total_steps)
     start_epoch, curve = 0, {"epochs": [], "steps": []}
     if previous is not None:
         start_epoch, curve = _load_checkpoint(out, model, opt, sched, ema, previous, dev)
@@ -267,7 +265,7 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
                         if k.endswith(("_mean", "_std", "_low", "_high")) and "." not in k},
         "device": str(dev), "parameters": sum(p.numel() for p in model.parameters()),
     }
-    autocast = torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
+    autocast = autocast_for(dev)
     from ..data.rerun_log import training_recording
     logger = training_recording(rerun, rerun_save, "workbench-train")
     from tqdm import tqdm
@@ -311,6 +309,35 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     return summary
 
 
+def optimiser(model: DiffusionPolicy, total_steps: int):
+    """AdamW, warm-up + cosine LR schedule and the EMA of the weights, as the config gives them."""
+    cfg = model.cfg
+    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay,
+                            fused=True)       # one kernel over every tensor, CPU and CUDA
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg.warmup_steps, total_steps))
+    return opt, sched, EMA(model, cfg.ema_power, cfg.ema_max)
+
+
+def autocast_for(dev: torch.device):
+    """bf16 on CUDA. Not on CPU: measured slower here on AMX-capable Xeons at the quick sizes."""
+    return torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
+
+
+def train_step(model, opt, sched, ema: EMA, pdata: PolicyData, idx: np.ndarray, gen: torch.Generator, dev,
+               autocast) -> torch.Tensor:
+    """One optimiser step on the samples `idx`: batch, loss, backward, AdamW, LR, EMA. Returns the
+    loss, still on the device (reading it forces a sync)."""
+    obs, actions = pdata.batch(idx, dev, model.cfg.random_shift, gen)
+    with autocast:
+        loss = model.loss(obs, actions, gen)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    sched.step()
+    ema.update(model)
+    return loss.detach()
+
+
 def _train_epoch(model, opt, sched, ema: EMA, pdata: PolicyData, order: np.ndarray, gen: torch.Generator, dev,
                  autocast, epoch: int, log_steps, bar, window: int = 25) -> list[float]:
     """One pass over `order` in batches; every `window` steps the mean loss goes to `log_steps`."""
@@ -318,15 +345,7 @@ def _train_epoch(model, opt, sched, ema: EMA, pdata: PolicyData, order: np.ndarr
     step0 = epoch * math.ceil(len(order) / cfg.batch)
     losses = []
     for k in range(0, len(order), cfg.batch):
-        obs, actions = pdata.batch(order[k:k + cfg.batch], dev, cfg.random_shift, gen)
-        with autocast:
-            loss = model.loss(obs, actions, gen)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        opt.step()
-        sched.step()
-        ema.update(model)
-        losses.append(float(loss.detach()))
+        losses.append(float(train_step(model, opt, sched, ema, pdata, order[k:k + cfg.batch], gen, dev, autocast)))
         if len(losses) % window == 0 or k + cfg.batch >= len(order):
             log_steps(step0 + len(losses), float(np.mean(losses[-window:])))
         bar.update(1)

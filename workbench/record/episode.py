@@ -42,19 +42,27 @@ class EpisodeLoop:
 
     The episode is finished when the device is done, at the task's time limit, or (with
     `stop_after_success_s`, as in evaluation and teleop) once success has held that long.
-    Without a device, the task's scripted expert acts.
+    Without a device, the task's scripted expert acts. With `render_all` False, a step renders
+    the cameras only when the device will read them (`Device.wants_images`): for rollouts that
+    record nothing; the episode is the same, as rendering does not touch the physics. With a
+    `renderer` (sim.render_worker), obs_{t+1} is rendered in the worker while the caller handles
+    obs_t; `step()` returns every observation complete, as without one.
     """
 
     def __init__(self, world: World, task: Task, seed: int, device: Device | None = None,
-                 stop_after_success_s: float | None = None):
-        self.world, self.task, self.seed = world, task, seed
+                 stop_after_success_s: float | None = None, render_all: bool = True, renderer=None):
+        self.world, self.task, self.seed, self.render_all = world, task, seed, render_all
+        self.renderer = renderer
         self.obs = world.reset(seed, task.build)
+        if renderer is not None:
+            renderer.reset(seed, task.build)
         self.device = device if device is not None else task.expert(world, expert_rng(seed))
         self.device.reset()
         hz = world.config.control_hz
         self.limit = task.max_steps(hz)
         self.hold = None if stop_after_success_s is None else int(round(stop_after_success_s * hz))
         self.t, self.held, self.success_step = 0, 0, None
+        self.shown = self.obs.images
 
     @property
     def finished(self) -> bool:
@@ -62,8 +70,13 @@ class EpisodeLoop:
                 or (self.hold is not None and self.held >= self.hold))
 
     def step(self) -> tuple[Observation, np.ndarray]:
-        obs = self.obs
-        self.obs = self.world.step(self.device.get_action(obs))
+        obs = self._complete(self.obs)
+        command = self.device.get_action(obs)
+        if self.renderer is None:
+            self.obs = self.world.step(command, render=self.render_all or self.device.wants_images)
+        else:
+            self.obs = self.world.step(command, render=False)
+            self.renderer.submit(self.world)
         action = self.world.action
         self.t += 1
         if self.task.success(self.world):
@@ -72,6 +85,19 @@ class EpisodeLoop:
         else:
             self.held = 0
         return obs, action
+
+    def latest_images(self) -> dict[str, np.ndarray]:
+        """The newest camera images there are: with a renderer, those of the step before while
+        the current one renders (a window shows them), the current ones once the episode ends."""
+        if self.finished:
+            self._complete(self.obs)
+        return self.obs.images or self.shown
+
+    def _complete(self, obs: Observation) -> Observation:
+        if self.renderer is not None and self.renderer.pending:
+            obs.images.update(self.renderer.result())
+        self.shown = obs.images
+        return obs
 
     def result(self) -> EpisodeResult:
         return EpisodeResult(seed=self.seed, steps=self.t, success=self.task.success(self.world),

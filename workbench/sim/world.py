@@ -156,8 +156,9 @@ class World:
         self._sample()
         return self.observe()
 
-    def step(self, command: Command) -> Observation:
-        """Apply a_t, advance one control step, return the observation at t+1."""
+    def step(self, command: Command, render: bool = True) -> Observation:
+        """Apply a_t, advance one control step, return the observation at t+1 (without camera
+        images when `render` is False)."""
         if self.robot is None:
             raise WorkbenchError("World.step called before World.reset")
         self._set_command(command)
@@ -170,7 +171,7 @@ class World:
             if self.substep % self.substeps_per_sample == 0:
                 self._sample()
         self.step_index += 1
-        return self.observe()
+        return self.observe(render)
 
     @property
     def action(self) -> np.ndarray:

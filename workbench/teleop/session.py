@@ -23,6 +23,7 @@ from ..devices.keyboard import KeyboardDevice
 from ..devices.spacemouse import SpaceMouseDevice
 from ..record.collect import CollectConfig, EpisodeRecorder, make_world
 from ..record.episode import EpisodeLoop
+from ..sim.render_worker import RenderWorker
 from ..tasks import Task, load_task
 from ..utils.errors import WorkbenchError
 from .hud import AMBER, GREEN, READY, RECORDING, RED, REVIEW, Status
@@ -79,8 +80,10 @@ class Session:
     the notice on screen. `apply` is the state machine drawn in this module's docstring."""
 
     def __init__(self, cfg: CollectConfig, task: Task, world, window: TeleopWindow, ds: DatasetWriter,
-                 logger: RerunLogger | None, keyboard: KeyboardDevice, spacemouse: SpaceMouseDevice | None):
+                 logger: RerunLogger | None, keyboard: KeyboardDevice, spacemouse: SpaceMouseDevice | None,
+                 renderer: RenderWorker | None = None):
         self.cfg, self.task, self.world, self.window, self.ds, self.logger = cfg, task, world, window, ds, logger
+        self.renderer = renderer
         self.keyboard, self.spacemouse = keyboard, spacemouse
         self.device = spacemouse or keyboard
         self.watch = cfg.device == "scripted"          # the expert acts; the window only shows it
@@ -94,7 +97,7 @@ class Session:
     def new_take(self) -> Take:
         seed = self.ds.next_seed
         loop = EpisodeLoop(self.world, self.task, seed, None if self.watch else self.device,
-                           stop_after_success_s=None if self.watch else 1.0)
+                           stop_after_success_s=None if self.watch else 1.0, renderer=self.renderer)
         status = Status(self.task.title, self.ds.count + 1, self.cfg.episodes, speed=self.keyboard.speed_scale,
                         spacemouse=self.spacemouse is not None, goal=self.task.summary)
         take = Take(seed, loop, status)
@@ -206,12 +209,13 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
         raise WorkbenchError(f"cannot open the teleop window ({e}); on a machine without a display use "
                              "--device scripted --headless") from None
     pg = window.pg
-    ds = logger = None
+    ds = logger = renderer = None
     try:
         ds = DatasetWriter(cfg.out, cfg.settings())
+        renderer = RenderWorker(world)          # renders obs_{t+1} while this process draws and records obs_t
         start = ds.count
         logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
-        session = Session(cfg, task, world, window, ds, logger, keyboard, spacemouse)
+        session = Session(cfg, task, world, window, ds, logger, keyboard, spacemouse, renderer)
         clock = pg.time.Clock()
         rate = LoopRate(world.config.control_hz)
         frame, sim_steps = 0, 0
@@ -238,6 +242,8 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
             if ds.count >= cfg.episodes and take.status.notice is not None:
                 session.last_word(take, rate, realtime)
     finally:
+        if renderer is not None:
+            renderer.close()
         world.close()
         window.close()
         device.close()

@@ -84,7 +84,7 @@ def world_frame(world: World, loop: EpisodeLoop, rate: LoopRate) -> Frame:
     axis = pose[:3, 1][:2]
     rest = {s.name: s.resting() for s in world.sensors}
     return Frame(
-        images=loop.obs.images, arrows={name: key_arrows(world, cam) for name, cam in world.cameras.items()},
+        images=loop.latest_images(), arrows={name: key_arrows(world, cam) for name, cam in world.cameras.items()},
         tactile=world.sensor_history("tactile", 1)[0], tactile_rest=rest["tactile"],
         proximity=world.sensor_history("proximity", 1)[0], proximity_rest=rest["proximity"],
         gripper_cmd=world.gripper_cmd, opening=float(loop.obs.state[6] + loop.obs.state[7]),

@@ -1,0 +1,111 @@
+"""The cameras rendered in a second process, while the first simulates the next step.
+
+Rendering is the simulation's largest cost (at 224 px both cameras take about 28 ms of a 33 ms
+control period) and PyBullet holds the GIL while it renders, so a thread cannot overlap it.
+The worker holds a mirror of the world: the same WorldConfig, reset with the same seed and
+scene, so it has the same bodies, shapes and colours. For each frame it takes every body's base
+pose and joint positions, copied exactly, and renders, so its images equal in-process rendering
+bit for bit (tests/test_render_worker.py). Only the teleop window uses it: headless collection
+and rollouts already fill the cores with one episode per worker process.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+
+import numpy as np
+
+from ..utils.errors import WorkbenchError
+from .bullet import pb
+
+
+def snapshot(world) -> list[tuple]:
+    """Every body's (base position, base orientation, joint positions): what a render depends on."""
+    cl, out = world.client, []
+    for k in range(pb.getNumBodies(physicsClientId=cl)):
+        body = pb.getBodyUniqueId(k, physicsClientId=cl)
+        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=cl)
+        n = pb.getNumJoints(body, physicsClientId=cl)
+        joints = [s[0] for s in pb.getJointStates(body, range(n), physicsClientId=cl)] if n else []
+        out.append((body, pos, orn, joints))
+    return out
+
+
+def apply_snapshot(world, state: list[tuple]) -> None:
+    cl = world.client
+    for body, pos, orn, joints in state:
+        pb.resetBasePositionAndOrientation(body, pos, orn, physicsClientId=cl)
+        for j, q in enumerate(joints):
+            pb.resetJointState(body, j, q, physicsClientId=cl)
+
+
+def _serve(conn, config, sensors) -> None:
+    from .world import World
+
+    world = World(config, sensors)
+    try:
+        while True:
+            msg = conn.recv()
+            if msg[0] == "reset":
+                world.reset(msg[1], msg[2])
+            elif msg[0] == "render":
+                apply_snapshot(world, msg[1])
+                conn.send({name: cam.render(world) for name, cam in world.cameras.items()})
+            else:
+                return
+    except (EOFError, KeyboardInterrupt):
+        return
+    finally:
+        world.close()
+
+
+class RenderWorker:
+    """`submit(world)` starts rendering the world's current state; `result()` waits for its
+    images. One frame in flight at a time."""
+
+    def __init__(self, world):
+        ctx = mp.get_context("spawn")
+        self.conn, child = ctx.Pipe()
+        self.process = ctx.Process(target=_serve, args=(child, world.config, world.sensors), daemon=True,
+                                   name="workbench-render")
+        self.process.start()
+        child.close()
+        self.pending = False
+
+    def reset(self, seed: int, scene) -> None:
+        """The mirror rebuilds the scene the world was just reset to (same seed, same builder)."""
+        if self.pending:
+            self.result()
+        self._send(("reset", seed, scene))
+
+    def submit(self, world) -> None:
+        if self.pending:
+            raise RuntimeError("RenderWorker.submit: the previous frame was not collected")
+        self._send(("render", snapshot(world)))
+        self.pending = True
+
+    def result(self) -> dict[str, np.ndarray]:
+        try:
+            images = self.conn.recv()
+        except (EOFError, OSError):
+            raise WorkbenchError(f"the render process stopped (exit code {self.process.exitcode}); "
+                                 "the episodes saved so far are kept") from None
+        self.pending = False
+        return images
+
+    def _send(self, msg) -> None:
+        try:
+            self.conn.send(msg)
+        except (BrokenPipeError, OSError):
+            raise WorkbenchError(f"the render process stopped (exit code {self.process.exitcode}); "
+                                 "the episodes saved so far are kept") from None
+
+    def close(self) -> None:
+        try:
+            self.conn.send(("close",))
+        except (BrokenPipeError, OSError):
+            pass
+        self.process.join(timeout=5)
+        if self.process.is_alive():
+            self.process.terminate()
+        self.conn.close()
