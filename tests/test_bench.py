@@ -3,6 +3,8 @@ ended in a KeyError for weeks). Figures are not checked here: speed targets live
 
 import json
 
+import pytest
+
 from workbench.cli import main
 from workbench.experiment.bench import bench_experts, bench_policy, bench_pretrain
 
@@ -10,7 +12,13 @@ from workbench.experiment.bench import bench_experts, bench_policy, bench_pretra
 def test_bench_sim_runs_every_configuration(capsys):
     assert main(["bench", "sim", "--steps", "2", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert len(rows) == 4 and all(r["steps_per_s"] > 0 for r in rows)
+    assert len(rows) == 6 and all(r["steps_per_s"] > 0 for r in rows)
+    assert [r["name"] for r in rows][-2:] == ["pick_cup expert take, cameras96", "pick_cup expert take, cameras224"]
+
+
+def test_bench_sim_expert_take_reaches_contact():
+    from workbench.experiment.bench import expert_take
+    assert expert_take(16, 400, 0)["steps_in_contact"] > 50
 
 
 def test_bench_experts_pretrain_and_policy_run_at_tiny_sizes():
@@ -20,10 +28,21 @@ def test_bench_experts_pretrain_and_policy_run_at_tiny_sizes():
     assert [r["method"] for r in pretrain] == ["propra", "image"] and all(r["samples_per_s"] > 0 for r in pretrain)
     predict, fit = bench_policy(predictions=1, train_steps=1, presets=("quick",))
     assert predict["median_ms"] > 0 and fit["samples_per_s"] > 0 and predict["parameters"] == fit["parameters"]
+    assert fit["samples_per_s"] == pytest.approx(fit["steps_per_s"] * 128, rel=0.02)     # the quick batch
 
 
 def test_bench_teleop_times_a_whole_take_through_contact():
     from workbench.teleop.bench import bench_teleop
-    (row,) = bench_teleop(sizes=(16,))
-    assert row["name"] == "teleop 16 px" and row["frames"] > 200 and row["fps_in_contact"] is not None
-    assert all(row[f"{part}_ms"] > 0 for part in ("world_step", "bag_write", "hud_draw"))
+    rows = bench_teleop(sizes=(16,))
+    assert [r["name"] for r in rows] == ["teleop 16 px", "teleop 16 px, render process"]
+    for row in rows:
+        assert row["frames"] > 200 and row["fps_in_contact"] is not None
+        assert all(row[f"{part}_ms"] > 0 for part in ("world_step", "bag_write", "hud_draw"))
+    assert rows[0]["frames"] == rows[1]["frames"]              # the same take either way
+
+
+def test_bench_teleop_memory_samples_a_whole_session():
+    from workbench.teleop.bench import bench_teleop_memory
+    row = bench_teleop_memory(takes=2, size=16, every=20)
+    assert row["name"] == "teleop session 16 px, 2 takes" and row["frames"] > 400
+    assert 0 < row["rss_first_tenth_mib"] <= row["peak_rss_mib"] and row["render_process_rss_mib"] > 0

@@ -151,6 +151,8 @@ def test_hints_name_the_motion_keys_and_the_goal_and_prompts_fit_their_frame():
         assert font.size(text)[0] <= box.width - 16                 # the prompt no longer runs past its box
     _, el = _render(_frame(), Status("PickCup", 1, 50, state="RECORDING", spacemouse=True))
     assert "W/S" not in el["hints"].text and "right: stop" in el["hints"].text
+    _, el = _render(_frame(), Status("PickCup", 1, 50, state="RECORDING", watching=True))     # --device scripted
+    assert el["hints"].text.startswith("the scripted expert drives   space: stop")
 
 
 def test_close_compass_arrows_keep_their_heads_and_labels_apart():

@@ -82,6 +82,9 @@ def collect_summary_line(summary: dict) -> str:
                            ("aborted", "unsaved take", "aborted at exit")):
         if summary.get(key):
             parts.append(f"{_plural(summary[key], noun)} {why}")
+    if summary.get("peak_rss_mib"):                  # a teleop session: what its two processes held
+        parts.append(f"peak memory {summary['peak_rss_mib']:.0f} MiB + {summary['render_rss_mib'] or 0:.0f} MiB "
+                     "render process")
     return f"{summary['out']}: {_plural(summary['episodes'], summary['task'] + ' episode')} ({', '.join(parts)})"
 
 
@@ -183,8 +186,10 @@ def _cmd_train(args) -> int:
                 else "has no checkpoint yet (interrupted in the first epoch)")
         print(f"workbench train: interrupted; {s['out']} {kept}", file=sys.stderr)
         return 130
+    speed = f", {s['steps_per_s']:.2f} steps/s" if s["steps_per_s"] else ""
     print(f"{s['out']}: {s['obs']} policy for {s['task']}, {s['epochs']} epochs on {s['samples']} samples "
-          f"({s['parameters'] / 1e6:.2f} M parameters, {s['device']}) in {s['seconds']:.0f} s; final loss {s['loss']:.4f}")
+          f"({s['parameters'] / 1e6:.2f} M parameters, {s['device']}) in {s['seconds']:.0f} s{speed}, "
+          f"peak memory {s['peak_rss_mib']:.0f} MiB; final loss {s['loss']:.4f}")
     return 0
 
 
@@ -243,19 +248,20 @@ def _cmd_bench(args) -> int:
     if args.what in ("policy", "all"):
         results += bench_policy()
     if args.what in ("teleop", "all"):
-        from .teleop.bench import bench_teleop
-        results += bench_teleop()
+        from .teleop.bench import bench_teleop, bench_teleop_memory
+        results += bench_teleop() + [bench_teleop_memory(args.takes)]
     if args.json:
         print(json.dumps(results, indent=2))
     else:
-        sims = [r for r in results if "steps_per_s" in r]
+        sims = [r for r in results if "steps_per_s" in r and not r["name"].startswith("policy")]
         experts = [r for r in results if "success_rate" in r]
         learn = [{k: v for k, v in r.items() if k != "config"} for r in results
                  if "samples_per_s" in r and "preset" in r]
-        policy = [{k: r.get(k, "") for k in ("name", "median_ms", "p95_ms", "samples_per_s", "parameters")}
+        policy = [{k: r.get(k, "") for k in ("name", "median_ms", "p95_ms", "steps_per_s", "samples_per_s", "parameters")}
                   for r in results if r.get("name", "").startswith("policy")]
-        teleop = [r for r in results if r.get("name", "").startswith("teleop")]
-        for rows in (sims, experts, learn, policy, teleop):
+        teleop = [r for r in results if r.get("name", "").startswith("teleop ") and "fps" in r]
+        memory = [r for r in results if r.get("name", "").startswith("teleop session")]
+        for rows in (sims, experts, learn, policy, teleop, memory):
             if rows:
                 _print_table(rows)
     return 0
@@ -434,12 +440,15 @@ def build_parser() -> argparse.ArgumentParser:
                        help="sim: control steps/s; experts: scripted-expert success and episode statistics; "
                             "pretrain: training samples/s, loading share and peak memory; "
                             "policy: prediction latency (one core) and training samples/s; "
-                            "teleop: the window's loop per image size, part by part, through a scripted take")
+                            "teleop: the window's loop per image size, part by part, through a scripted take, "
+                            "and a session's memory over --takes takes")
     bench.add_argument("--json", action="store_true", help="print a JSON list instead of a table")
     bench.add_argument("--steps", type=int_range(1), default=300,
                        help="sim: control steps per configuration (default 300)")
     bench.add_argument("--episodes", type=int_range(1), default=50, help="experts: seeds per task (default 50)")
     bench.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=2, help="experts: processes (default 2)")
+    bench.add_argument("--takes", type=int_range(1), default=50,
+                       help="teleop: saved takes of the memory session (default 50)")
     return parser
 
 

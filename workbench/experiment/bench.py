@@ -49,7 +49,27 @@ def bench_sim(steps: int = 300, seed: int = 0) -> list[dict]:
         rate = steps / elapsed
         results.append({"name": name, "steps_per_s": round(rate, 1),
                         "realtime_factor": round(rate / config.control_hz, 2)})
-    return results
+    return results + [expert_take(size, steps, seed) for size in (96, 224)]
+
+
+def expert_take(size: int, steps: int, seed: int) -> dict:
+    """The PickCup expert from its reset on, `steps` steps at most (a whole take is about 400):
+    free space, then the fingers on the cup, which the free-space rows above never reach and where
+    the hand camera's render costs most (the cup fills its view)."""
+    from ..record.episode import EpisodeLoop
+    from ..sim.phases import CONTACT_THRESHOLD_AD
+    from ..tasks import load_task
+
+    config = WorldConfig(cameras=default_cameras(size))
+    with World(config) as world:
+        loop = EpisodeLoop(world, load_task("pick_cup"), seed)
+        rest, touching, start = world.sensors[0].resting(), 0, time.perf_counter()
+        while not loop.finished and loop.t < steps:
+            obs, _ = loop.step()
+            touching += bool(np.max(np.abs(obs.samples["tactile"][1][-1] - rest)) > CONTACT_THRESHOLD_AD)
+        rate = loop.t / (time.perf_counter() - start)
+    return {"name": f"pick_cup expert take, cameras{size}", "steps_per_s": round(rate, 1),
+            "realtime_factor": round(rate / config.control_hz, 2), "steps_in_contact": touching}
 
 
 def _expert_stats(args: tuple[str, list[int]]) -> list[dict]:

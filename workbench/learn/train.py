@@ -39,6 +39,7 @@ from ..data.dataset import Dataset, load_dataset
 from ..data.state import STATE_DIM, STATE_REPRESENTATION, state_features
 from ..utils.config import from_dict
 from ..utils.errors import WorkbenchError
+from ..utils.memory import peak_rss_mib
 from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, check_fields,
                           read_json, read_safetensors)
 from ..utils.runs import RunFolder, require_run
@@ -303,7 +304,9 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     summary = {"out": str(out), "obs": obs, "task": task, "epochs": epochs_done, "of": cfg.epochs,
                "samples": len(pdata), "loss": curve["epochs"][-1]["loss"] if curve["epochs"] else None,
                "seconds": time.perf_counter() - t_start, "interrupted": interrupted, "device": str(dev),
-               "parameters": meta["parameters"]}
+               "parameters": meta["parameters"], "peak_rss_mib": peak_rss_mib()}
+    steps = (epochs_done - start_epoch) * steps_per_epoch
+    summary["steps_per_s"] = steps / summary["seconds"] if steps > 0 else None
     if interrupted:
         raise TrainingInterrupted(summary)
     return summary

@@ -45,6 +45,7 @@ PROMPT_RECT = pygame.Rect(MARGIN, NOTICE_RECT.bottom + 10, NOTICE_RECT.width, 62
 QUIT_PROMPT = ("esc again: quit and discard this take", "any other key: go on")
 
 MOTION_HINT = "W/S A/D Q/E: move   Z / X: close / open   "       # keyboard only: the SpaceMouse moves itself
+WATCH_HINT = "the scripted expert drives   "
 HINTS = {
     READY: "space: start recording   r: new scene   + / -: speed   h: help   esc: quit",
     RECORDING: "space: stop   backspace: discard   r: new scene   h: help   esc: quit",
@@ -99,6 +100,7 @@ class Status:
     confirm_quit: bool = False    # Esc was pressed once while a take is unsaved
     spacemouse: bool = False
     goal: str = ""                # the task's summary: what success means
+    watching: bool = False        # the scripted expert drives (--device scripted): no motion keys
 
 
 @dataclass
@@ -370,8 +372,8 @@ def draw(surface, fonts: Fonts, frame: Frame, status: Status,
     sx = 2 * VIEW + 3 * MARGIN
     out += draw_status(surface, fonts, sx, MARGIN + 2, frame, status)
     out += draw_top_view(surface, fonts, sx + 10, y + 40, frame)
-    moving = status.state != REVIEW and not status.spacemouse
-    hint = (MOTION_HINT if moving else "") + HINTS[status.state] + (
+    moving = status.state != REVIEW and not status.spacemouse and not status.watching
+    hint = (MOTION_HINT if moving else WATCH_HINT if status.watching else "") + HINTS[status.state] + (
         f"   |   {SPACEMOUSE_HINTS[status.state]}" if status.spacemouse else "")
     hint_color = GREEN if status.state == REVIEW else DIM
     out.append(Element("hints", _text(surface, fonts.normal, hint, (MARGIN, SIZE[1] - 24), hint_color), hint))

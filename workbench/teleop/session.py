@@ -26,6 +26,7 @@ from ..record.episode import EpisodeLoop
 from ..sim.render_worker import RenderWorker
 from ..tasks import Task, load_task
 from ..utils.errors import WorkbenchError
+from ..utils.memory import peak_rss_mib, rss_mib
 from .hud import AMBER, GREEN, READY, RECORDING, RED, REVIEW, Status
 from .window import SPACEMOUSE_HELP, LoopRate, TeleopWindow, world_frame
 
@@ -99,7 +100,7 @@ class Session:
         loop = EpisodeLoop(self.world, self.task, seed, None if self.watch else self.device,
                            stop_after_success_s=None if self.watch else 1.0, renderer=self.renderer)
         status = Status(self.task.title, self.ds.count + 1, self.cfg.episodes, speed=self.keyboard.speed_scale,
-                        spacemouse=self.spacemouse is not None, goal=self.task.summary)
+                        spacemouse=self.spacemouse is not None, goal=self.task.summary, watching=self.watch)
         take = Take(seed, loop, status)
         if self.watch:
             self._start_recording(take)
@@ -242,7 +243,9 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
             if ds.count >= cfg.episodes and take.status.notice is not None:
                 session.last_word(take, rate, realtime)
     finally:
+        render_rss = None
         if renderer is not None:
+            render_rss = rss_mib(renderer.process.pid)
             renderer.close()
         world.close()
         window.close()
@@ -251,4 +254,5 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
             logger.close()
         if ds is not None:
             ds.close()
-    return {"out": str(cfg.out), "task": cfg.task, "episodes": ds.count, "added": ds.count - start, **session.counts}
+    return {"out": str(cfg.out), "task": cfg.task, "episodes": ds.count, "added": ds.count - start, **session.counts,
+            "peak_rss_mib": peak_rss_mib(), "render_rss_mib": render_rss}

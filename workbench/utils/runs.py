@@ -29,6 +29,7 @@ from pathlib import Path
 
 from .errors import WorkbenchError, one_line
 from .fsio import LOCK_NAME, FolderLock, atomic_write_json, lock_holder, read_json
+from .memory import peak_rss_mib
 
 MARKER = "run.json"
 STATES = ("running", "complete", "interrupted", "failed")
@@ -119,6 +120,7 @@ class RunFolder:
         marker = {**self.info, "verb": self.verb, "state": state, "pid": os.getpid(), "started": self._started}
         if state != "running":
             marker["finished"] = _now()
+            marker["peak_rss_mib"] = peak_rss_mib()       # of the process that wrote the run
         if error:
             marker["error"] = one_line(error)
         atomic_write_json(self.path / MARKER, marker)
