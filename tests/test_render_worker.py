@@ -18,6 +18,7 @@ def _episode(renderer, steps: int):
     world = make_world(32)
     try:
         loop = EpisodeLoop(world, load_task("pick_cup"), 3, renderer=renderer(world) if renderer else None)
+        assert list(loop.obs.images) == ["hand", "front"]
         out = [loop.step()[0] for _ in range(steps)]
         final = loop.latest_images()
         if loop.renderer is not None:
@@ -27,13 +28,15 @@ def _episode(renderer, steps: int):
         world.close()
 
 
-def test_a_render_worker_gives_the_in_process_images_bit_for_bit():
+@pytest.mark.parametrize("cameras", [None, ("hand",)])
+def test_a_render_worker_gives_the_in_process_images_bit_for_bit(cameras):
+    """All cameras in the worker, or the hand camera there and the front one in this process."""
     steps = 220                        # the expert reaches the cup: contact, the hand camera full of it
     plain, plain_last = _episode(None, steps)
-    piped, piped_last = _episode(RenderWorker, steps)
+    piped, piped_last = _episode(lambda world: RenderWorker(world, cameras), steps)
     assert [o.step for o in piped] == list(range(steps))
     for a, b in zip(plain, piped):
-        assert set(a.images) == set(b.images) == {"hand", "front"}
+        assert list(a.images) == list(b.images) == ["hand", "front"]
         for cam in a.images:
             assert np.array_equal(a.images[cam], b.images[cam]), (a.step, cam)
         assert np.array_equal(a.state, b.state)
@@ -60,6 +63,8 @@ def test_a_render_worker_that_died_is_one_clear_error():
     world = make_world(16)
     try:
         world.reset(0, load_task("pick_cup").build)
+        with pytest.raises(WorkbenchError, match="unknown camera.*wrist.*expected some of: hand, front"):
+            RenderWorker(world, ("wrist",))
         worker = RenderWorker(world)
         worker.reset(0, load_task("pick_cup").build)
         worker.process.kill()

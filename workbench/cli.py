@@ -249,7 +249,7 @@ def _cmd_bench(args) -> int:
         results += bench_policy()
     if args.what in ("teleop", "all"):
         from .teleop.bench import bench_teleop, bench_teleop_memory
-        results += bench_teleop() + [bench_teleop_memory(args.takes)]
+        results += bench_teleop(display=args.display) + [bench_teleop_memory(args.takes)]
     if args.json:
         print(json.dumps(results, indent=2))
     else:
@@ -449,6 +449,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=2, help="experts: processes (default 2)")
     bench.add_argument("--takes", type=int_range(1), default=50,
                        help="teleop: saved takes of the memory session (default 50)")
+    bench.add_argument("--display", action="store_true",
+                       help="teleop: draw into a window on $DISPLAY (e.g. under Xvfb), not SDL's dummy driver")
     return parser
 
 

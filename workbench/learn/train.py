@@ -39,9 +39,9 @@ from ..data.dataset import Dataset, load_dataset
 from ..data.state import STATE_DIM, STATE_REPRESENTATION, state_features
 from ..utils.config import from_dict
 from ..utils.errors import WorkbenchError
-from ..utils.memory import peak_rss_mib
 from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, check_fields,
                           read_json, read_safetensors)
+from ..utils.memory import peak_rss_mib
 from ..utils.runs import RunFolder, require_run
 from .encoders import SensorEncoderConfig
 from .policy import (EMA, PRESETS, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,

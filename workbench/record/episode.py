@@ -76,7 +76,9 @@ class EpisodeLoop:
             self.obs = self.world.step(command, render=self.render_all or self.device.wants_images)
         else:
             self.obs = self.world.step(command, render=False)
-            self.renderer.submit(self.world)
+            self.renderer.submit(self.world)          # renders its cameras while this one renders the rest
+            self.obs.images.update({c: self.world.render(c) for c in self.world.cameras
+                                    if c not in self.renderer.cameras})
         action = self.world.action
         self.t += 1
         if self.task.success(self.world):
@@ -91,11 +93,12 @@ class EpisodeLoop:
         the current one renders (a window shows them), the current ones once the episode ends."""
         if self.finished:
             self._complete(self.obs)
-        return self.obs.images or self.shown
+        return self.obs.images if len(self.obs.images) == len(self.world.cameras) else self.shown
 
     def _complete(self, obs: Observation) -> Observation:
         if self.renderer is not None and self.renderer.pending:
-            obs.images.update(self.renderer.result())
+            images = {**obs.images, **self.renderer.result()}
+            obs.images = {c: images[c] for c in self.world.cameras}       # the world's order, as in process
         self.shown = obs.images
         return obs
 

@@ -39,10 +39,11 @@ def apply_snapshot(world, state: list[tuple]) -> None:
             pb.resetJointState(body, j, q, physicsClientId=cl)
 
 
-def _serve(conn, config, sensors) -> None:
+def _serve(conn, config, sensors, cameras) -> None:
     from .world import World
 
     world = World(config, sensors)
+    cams = {name: world.cameras[name] for name in cameras}
     try:
         while True:
             msg = conn.recv()
@@ -50,7 +51,7 @@ def _serve(conn, config, sensors) -> None:
                 world.reset(msg[1], msg[2])
             elif msg[0] == "render":
                 apply_snapshot(world, msg[1])
-                conn.send({name: cam.render(world) for name, cam in world.cameras.items()})
+                conn.send({name: cam.render(world) for name, cam in cams.items()})
             else:
                 return
     except (EOFError, KeyboardInterrupt):
@@ -61,13 +62,19 @@ def _serve(conn, config, sensors) -> None:
 
 class RenderWorker:
     """`submit(world)` starts rendering the world's current state; `result()` waits for its
-    images. One frame in flight at a time."""
+    images. One frame in flight at a time. `cameras`: the ones it renders (default: all); the
+    caller renders the others meanwhile, which balances the two processes' work."""
 
-    def __init__(self, world):
+    def __init__(self, world, cameras: tuple[str, ...] | None = None):
+        self.cameras = tuple(world.cameras) if cameras is None else tuple(cameras)
+        unknown = set(self.cameras) - set(world.cameras)
+        if unknown:
+            raise WorkbenchError(f"render worker: unknown camera(s) {', '.join(sorted(unknown))}; "
+                                 f"expected some of: {', '.join(world.cameras)}")
         ctx = mp.get_context("spawn")
         self.conn, child = ctx.Pipe()
-        self.process = ctx.Process(target=_serve, args=(child, world.config, world.sensors), daemon=True,
-                                   name="workbench-render")
+        self.process = ctx.Process(target=_serve, args=(child, world.config, world.sensors, self.cameras),
+                                   daemon=True, name="workbench-render")
         self.process.start()
         child.close()
         self.pending = False

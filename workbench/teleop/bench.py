@@ -3,8 +3,9 @@
 A scripted PickCup take (approach, contact, lift) at each image size, each frame as in a session:
 world step (physics, sensors, both cameras), bag write, the HUD drawn from the world, the display
 flip; once with the cameras rendered in process and once with the session's render worker, where
-the world step only waits for the render of the step before, which ran beside the other parts. Run under SDL's dummy driver, so the flip costs what a real display's does not (about 5 ms
-measured under Xvfb at 224 px, issue 18); the other parts are the session's own.
+the world step only waits for the render of the step before, which ran beside the other parts.
+Under SDL's dummy driver by default, where the flip costs nothing; with `display=True` into a
+window on $DISPLAY (an X server, Xvfb included), where it costs what it does on screen.
 """
 
 from __future__ import annotations
@@ -18,8 +19,12 @@ import numpy as np
 
 
 def bench_teleop(sizes: tuple[int, ...] = (96, 224), seed: int = 0, max_steps: int | None = None,
-                 render_process: tuple[bool, ...] = (False, True)) -> list[dict]:
-    os.environ["SDL_VIDEODRIVER"] = "dummy"           # before pygame opens a display: no window is shown
+                 render_process: tuple[bool, ...] = (False, True), display: bool = False) -> list[dict]:
+    if display:
+        from ..utils.display import require_display
+        require_display("bench teleop --display", "run it without --display (SDL's dummy driver)")
+    else:
+        os.environ["SDL_VIDEODRIVER"] = "dummy"       # before pygame opens a display: no window is shown
     from ..record.collect import EpisodeRecorder, make_world
     from ..record.episode import EpisodeLoop
     from ..sim.render_worker import RenderWorker
@@ -66,13 +71,15 @@ def bench_teleop(sizes: tuple[int, ...] = (96, 224), seed: int = 0, max_steps: i
             world.close()
         frame_s, touching = np.array(frame_s), np.array(touching)
         hz = world.config.control_hz
-        row = {"name": f"teleop {size} px" + (", render process" if piped else ""), "frames": len(frame_s), "fps": round(1 / frame_s.mean(), 1),
-               "realtime_factor": round(1 / frame_s.mean() / hz, 2),
-               "fps_in_contact": round(1 / frame_s[touching].mean(), 1) if touching.any() else None,
+        row = {"name": f"teleop {size} px" + (", render process" if piped else ""), "frames": len(frame_s),
+               "fps": round(float(1 / frame_s.mean()), 1),
+               "realtime_factor": round(float(1 / frame_s.mean() / hz), 2),
+               "fps_in_contact": round(float(1 / frame_s[touching].mean()), 1) if touching.any() else None,
+               # the slowest second of the take: what an operator feels, where the mean hides it
+               "fps_worst_second": round(float(hz / np.convolve(frame_s, np.ones(hz), "valid").max()), 1),
                **{f"{name}_ms": round(1000 * float(np.mean(v)), 1) for name, v in parts.items()}}
         rows.append(row)
     return rows
-
 
 
 def bench_teleop_memory(takes: int = 50, size: int = 32, every: int = 50) -> dict:
