@@ -12,8 +12,7 @@ from workbench.experiment.bench import bench_experts, bench_policy, bench_pretra
 def test_bench_sim_runs_every_configuration(capsys):
     assert main(["bench", "sim", "--steps", "2", "--json"]) == 0
     rows = json.loads(capsys.readouterr().out)
-    assert len(rows) == 6 and all(r["steps_per_s"] > 0 for r in rows)
-    assert [r["name"] for r in rows][-2:] == ["pick_cup expert take, cameras96", "pick_cup expert take, cameras224"]
+    assert len(rows) == 6 and all(r["steps_per_s"] > 0 for r in rows)        # names: test_cli
 
 
 def test_bench_sim_expert_take_reaches_contact():

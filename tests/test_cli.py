@@ -21,6 +21,7 @@ def test_bench_sim_json_is_parseable():
                          capture_output=True, text=True, check=True).stdout
     rows = json.loads(out)
     assert [r["name"] for r in rows] == ["physics", "physics+sensors", "physics+sensors+cameras96",
-                                         "physics+sensors+cameras224"]
+                                         "physics+sensors+cameras224", "pick_cup expert take, cameras96",
+                                         "pick_cup expert take, cameras224"]
     assert all(r["steps_per_s"] > 0 and r["realtime_factor"] == pytest.approx(r["steps_per_s"] / 30, abs=0.01)
                for r in rows)

@@ -61,3 +61,34 @@ def test_committed_policy_keeps_its_success_rate_on_fixed_seeds(tmp_path):
 def test_committed_policy_over_20_trials(tmp_path):
     case = {"seeds": [1000, 1019], "min_success": 0.7, **_spec().get("slow", {})}
     _assert_floor(_roll_out(case, tmp_path), case["min_success"])
+
+
+def test_a_rollout_that_records_nothing_renders_only_where_the_policy_predicts(monkeypatch):
+    """The same actions with every step rendered and with only the prediction steps rendered."""
+    from workbench.devices.policy import PolicyDevice
+    from workbench.learn.train import load_policy
+    from workbench.record.collect import make_world
+    from workbench.record.episode import EpisodeLoop
+    from workbench.sim.cameras import Camera
+    from workbench.tasks import load_task
+
+    policy, task = load_policy(CHECKPOINT), load_task("pick_cup")
+    renders = []
+    real_render = Camera.render
+    monkeypatch.setattr(Camera, "render", lambda cam, world: renders.append(world.step_index) or real_render(cam, world))
+    actions = {}
+    for render_all in (True, False):
+        renders.clear()
+        world = make_world(int(policy.meta["render"]["image_size"]))
+        try:
+            device = PolicyDevice(policy, 1000)
+            loop = EpisodeLoop(world, task, 1000, device, render_all=render_all)
+            actions[render_all] = [loop.step()[1] for _ in range(40)]
+        finally:
+            world.close()
+        counted = sorted(set(renders))
+        if render_all:
+            assert counted == list(range(41))
+        else:
+            assert counted == [0, 8, 16, 24, 32, 40] and len(device.inference_s) == 5   # reset + every 8th step
+    assert all((a == b).all() for a, b in zip(actions[True], actions[False]))

@@ -31,6 +31,7 @@ def bench_teleop(sizes: tuple[int, ...] = (96, 224), seed: int = 0, max_steps: i
     from ..sim.phases import CONTACT_THRESHOLD_AD
     from ..tasks import load_task
     from .hud import RECORDING, Status, draw
+    from .session import WORKER_CAMERAS
     from .window import LoopRate, TeleopWindow, world_frame
 
     task = load_task("pick_cup")
@@ -38,7 +39,7 @@ def bench_teleop(sizes: tuple[int, ...] = (96, 224), seed: int = 0, max_steps: i
     for size, piped in ((s, p) for s in sizes for p in render_process):
         world = make_world(size)
         window = TeleopWindow([])
-        renderer = RenderWorker(world) if piped else None
+        renderer = RenderWorker(world, WORKER_CAMERAS) if piped else None
         try:
             with tempfile.TemporaryDirectory() as tmp:
                 loop = EpisodeLoop(world, task, seed, renderer=renderer)

@@ -31,6 +31,9 @@ from .hud import AMBER, GREEN, READY, RECORDING, RED, REVIEW, Status
 from .window import SPACEMOUSE_HELP, LoopRate, TeleopWindow, world_frame
 
 NOTICE_S = 2.0                                      # how long "saved episode_0007" stays on screen
+# The render process draws the hand camera (the costlier one, up to 20 ms at 224 px in contact);
+# this process the front one (about 9 ms) beside physics, bag, HUD and flip: two equal halves.
+WORKER_CAMERAS = ("hand",)
 
 FrameHook = Callable[[int], None]
 
@@ -213,7 +216,7 @@ def collect_teleop(cfg: CollectConfig, realtime: bool = True, frame_hook: FrameH
     ds = logger = renderer = None
     try:
         ds = DatasetWriter(cfg.out, cfg.settings())
-        renderer = RenderWorker(world)          # renders obs_{t+1} while this process draws and records obs_t
+        renderer = RenderWorker(world, WORKER_CAMERAS)     # renders obs_{t+1} while this process records obs_t
         start = ds.count
         logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
         session = Session(cfg, task, world, window, ds, logger, keyboard, spacemouse, renderer)
