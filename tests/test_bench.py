@@ -27,7 +27,7 @@ def test_bench_experts_pretrain_and_policy_run_at_tiny_sizes():
     assert [r["method"] for r in pretrain] == ["propra", "image"] and all(r["samples_per_s"] > 0 for r in pretrain)
     predict, fit = bench_policy(predictions=1, train_steps=1, presets=("quick",))
     assert predict["median_ms"] > 0 and fit["samples_per_s"] > 0 and predict["parameters"] == fit["parameters"]
-    assert fit["samples_per_s"] == pytest.approx(fit["steps_per_s"] * 128, rel=0.02)     # the quick batch
+    assert fit["samples_per_s"] == pytest.approx(fit["steps_per_s"] * 64, rel=0.02)     # the quick batch
 
 
 def test_bench_teleop_times_a_whole_take_through_contact():

@@ -284,3 +284,28 @@ def test_encoder_channels_must_match_the_dataset(tiny_dataset, tmp_path):
     (enc / "config.json").write_text(json.dumps(meta))
     with pytest.raises(WorkbenchError, match="5 proximity channels.*6"):
         train(tiny_dataset, tmp_path / "p", enc, progress=False, overrides=TINY, epochs=1)
+
+
+def test_encoder_layer_is_pytorchs_layer_bit_for_bit():
+    """EncoderLayer loads nn.TransformerEncoderLayer's weights and computes what it computes
+    without dropout: the same outputs and input gradients bit for bit; the weight gradients to
+    float32 rounding (a matrix product summed in another order)."""
+    import torch
+    from torch import nn
+
+    from workbench.learn.encoders import EncoderLayer
+
+    torch.manual_seed(0)
+    ref = nn.TransformerEncoderLayer(32, 4, 64, 0.0, activation="gelu", batch_first=True, norm_first=True)
+    ours = EncoderLayer(32, 4, 64, 0.0)
+    assert list(ours.state_dict()) == list(ref.state_dict())
+    ours.load_state_dict(ref.state_dict())
+    x1 = torch.randn(3, 10, 32, requires_grad=True)
+    x2 = x1.detach().clone().requires_grad_(True)
+    y1, y2 = ref(x1), ours(x2)
+    assert torch.equal(y1, y2)
+    y1.square().sum().backward()
+    y2.square().sum().backward()
+    assert torch.equal(x1.grad, x2.grad)
+    for (name, p), q in zip(ref.named_parameters(), ours.parameters()):
+        assert torch.allclose(p.grad, q.grad, rtol=1e-5, atol=1e-6), name

@@ -1,5 +1,5 @@
-"""Encoders, in dependency order: positional encoding -> sensor encoder -> anchor MLP -> ResNet-18
-(GroupNorm) -> image encoder.
+"""Encoders, in dependency order: positional encoding -> Transformer layer -> sensor encoder ->
+anchor MLP -> ResNet-18 (GroupNorm) -> image encoder.
 
 Sensor encoder g_m (paper IV-B): linear projection of each of the L samples to d_model,
 sinusoidal positional encoding, a pre-norm Transformer encoder, mean pooling over time, a linear
@@ -9,6 +9,7 @@ encoders unnormalised; the objective L2-normalises them.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -42,6 +43,35 @@ class SinusoidalPositions(nn.Module):
         return x + self.pe[: x.shape[1]]
 
 
+def attention(attn: nn.MultiheadAttention, x: torch.Tensor, training: bool) -> torch.Tensor:
+    """Self-attention over [B, L, d] with `attn`'s weights, as nn.MultiheadAttention computes it
+    (bit for bit without dropout), without its [3, L, B, d] copies: a quarter of a small layer's
+    CPU time in training."""
+    b, n, d = x.shape
+    qkv = nn.functional.linear(x, attn.in_proj_weight, attn.in_proj_bias).view(b, n, 3, attn.num_heads, d // attn.num_heads)
+    q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)                         # [B, heads, L, d / heads] each
+    out = nn.functional.scaled_dot_product_attention(q, k, v, dropout_p=attn.dropout if training else 0.0)
+    return attn.out_proj(out.transpose(1, 2).reshape(b, n, d))
+
+
+class EncoderLayer(nn.Module):
+    """Pre-norm Transformer encoder layer with GELU: the parameters (names included) and function of
+    nn.TransformerEncoderLayer(norm_first=True, activation="gelu", batch_first=True), whose
+    checkpoints it loads, computed through `attention`."""
+
+    def __init__(self, d_model: int, heads: int, ff: int, dropout: float):
+        super().__init__()
+        self.self_attn = nn.MultiheadAttention(d_model, heads, dropout=dropout, batch_first=True)
+        self.linear1, self.linear2 = nn.Linear(d_model, ff), nn.Linear(ff, d_model)
+        self.norm1, self.norm2 = nn.LayerNorm(d_model), nn.LayerNorm(d_model)
+        self.dropout, self.dropout1, self.dropout2 = nn.Dropout(dropout), nn.Dropout(dropout), nn.Dropout(dropout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        x = x + self.dropout1(attention(self.self_attn, self.norm1(x), self.training))
+        h = self.linear2(self.dropout(nn.functional.gelu(self.linear1(self.norm2(x)))))
+        return x + self.dropout2(h)
+
+
 class SensorEncoder(nn.Module):
     """[B, L, C] normalised sensor history -> [B, embed]."""
 
@@ -50,15 +80,19 @@ class SensorEncoder(nn.Module):
         self.cfg = cfg
         self.input = nn.Linear(cfg.channels, cfg.d_model)
         self.positions = SinusoidalPositions(cfg.d_model, cfg.max_len)
-        layer = nn.TransformerEncoderLayer(cfg.d_model, cfg.heads, cfg.ff, cfg.dropout, activation="gelu",
-                                           batch_first=True, norm_first=True)
-        self.transformer = nn.TransformerEncoder(layer, cfg.layers, enable_nested_tensor=False)
+        # `transformer.layers.*`: nn.TransformerEncoder's names; its layers start as copies of one,
+        # as nn.TransformerEncoder's do, so that a seed initialises the weights it always did.
+        layer = EncoderLayer(cfg.d_model, cfg.heads, cfg.ff, cfg.dropout)
+        self.transformer = nn.Module()
+        self.transformer.layers = nn.ModuleList(copy.deepcopy(layer) for _ in range(cfg.layers))
         self.norm = nn.LayerNorm(cfg.d_model)          # pre-norm stacks need a final norm
         self.project = nn.Linear(cfg.d_model, cfg.embed)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """Mean-pooled d_model features before the projection."""
-        h = self.transformer(self.positions(self.input(x)))
+        h = self.positions(self.input(x))
+        for layer in self.transformer.layers:
+            h = layer(h)
         return self.norm(h).mean(dim=1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:

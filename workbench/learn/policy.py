@@ -37,7 +37,8 @@ import torch
 from torch import nn
 
 from ..utils.config import from_dict
-from .encoders import IMAGENET_MEAN, IMAGENET_STD, ResNet18GN, SensorEncoder, SensorEncoderConfig
+from .encoders import (IMAGENET_MEAN, IMAGENET_STD, EncoderLayer, ResNet18GN, SensorEncoder, SensorEncoderConfig,
+                       attention)
 
 OBS_KINDS = ("vision", "vision+sensors")
 
@@ -90,10 +91,11 @@ PRESETS = {
     # The paper's numbers: DiT-style policy, ResNet-18-GN per camera at 224 px, batch 64, 1000 epochs.
     "paper": PolicyConfig(),
     # Sized for a 2-core CPU (README lists every deviation).
-    # No dropout, one noise draw per observation and batch 128: twice the samples/s of dropout 0.1,
-    # two draws and batch 64 (bench policy, issue 18), at the same 7 epochs.
+    # No dropout and one noise draw per observation: 1.7x the steps/s of dropout 0.1 and two draws
+    # (bench policy), 97 / 100 against 98 / 100 on validation seeds 1000-1099 (batch 128 as well:
+    # 92 / 100; README § Policy training).
     "quick": PolicyConfig(image_size=64, image_encoder="cnn", image_pool="keypoints", random_shift=4, hidden=128,
-                          heads=4, ff=256, layers=3, dropout=0.0, epochs=7, batch=128, lr=1e-3, betas=(0.9, 0.999),
+                          heads=4, ff=256, layers=3, dropout=0.0, epochs=7, batch=64, lr=1e-3, betas=(0.9, 0.999),
                           warmup_steps=200, noise_per_obs=1, relative_actions=True, sensor_preset="quick"),
 }
 
@@ -200,8 +202,7 @@ class ObservationEncoder(nn.Module):
         n_tokens = len(cfg.cameras) + 1 + len(sensors)
         self.token_type = nn.Parameter(torch.randn(n_tokens, cfg.hidden) * 0.02)
         self.layers = nn.ModuleList(
-            nn.TransformerEncoderLayer(cfg.hidden, cfg.heads, cfg.ff, cfg.dropout, activation="gelu",
-                                       batch_first=True, norm_first=True) for _ in range(cfg.layers))
+            EncoderLayer(cfg.hidden, cfg.heads, cfg.ff, cfg.dropout) for _ in range(cfg.layers))
 
     def forward(self, obs: dict) -> list[torch.Tensor]:
         tokens = [enc(obs["images"][c]) for c, enc in self.cameras.items()]
@@ -246,7 +247,7 @@ class DecoderBlock(nn.Module):
     def forward(self, x: torch.Tensor, c: torch.Tensor) -> torch.Tensor:
         shift1, scale1, gate1, shift2, scale2, gate2 = self.ada(c).chunk(6, dim=-1)
         h = modulate(self.norm1(x), shift1, scale1)
-        x = x + gate1[:, None] * self.attn(h, h, h, need_weights=False)[0]
+        x = x + gate1[:, None] * attention(self.attn, h, self.training)
         return x + gate2[:, None] * self.mlp(modulate(self.norm2(x), shift2, scale2))
 
 
