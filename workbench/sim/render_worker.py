@@ -11,7 +11,9 @@ and rollouts already fill the cores with one episode per worker process.
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing as mp
+import signal
 
 import numpy as np
 
@@ -42,7 +44,8 @@ def apply_snapshot(world, state: list[tuple]) -> None:
 def _serve(conn, config, sensors, cameras) -> None:
     from .world import World
 
-    world = World(config, sensors)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)        # Ctrl-C is the session's; it closes this process
+    world = World(dataclasses.replace(config, gui=False), sensors)
     cams = {name: world.cameras[name] for name in cameras}
     try:
         while True:
@@ -54,7 +57,7 @@ def _serve(conn, config, sensors, cameras) -> None:
                 conn.send({name: cam.render(world) for name, cam in cams.items()})
             else:
                 return
-    except (EOFError, KeyboardInterrupt):
+    except EOFError:                                    # the session is gone
         return
     finally:
         world.close()
