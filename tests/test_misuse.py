@@ -241,8 +241,10 @@ def test_data_naming_a_file_or_a_folder_without_bags(tmp_path, tiny_dataset, cap
 
 def _signal_during_the_torch_import(argv: list, sig: int) -> subprocess.CompletedProcess:
     """Start a verb, wait until torch's library is being loaded (the slowest import), then signal."""
+    # A shell's background job inherits SIGINT ignored, and Python then installs no handler for it:
+    # give the verb the default disposition, as a terminal's foreground job has.
     proc = subprocess.Popen([sys.executable, "-m", "workbench", *map(str, argv)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE)
+                            stderr=subprocess.PIPE, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and proc.poll() is None:
         try:

@@ -24,11 +24,12 @@ class Device(abc.ABC):
         """The command for this control step."""
 
     @property
-    def wants_images(self) -> bool:
-        """Whether the next observation's camera images will be read. A device that reads them
-        only now and then (a policy predicting a chunk every k steps) says so, and a rollout
-        that records nothing renders only those steps: rendering is the simulation's largest cost."""
-        return True
+    def reads_images(self) -> bool:
+        """Whether the next `get_action` call reads the observation's camera images (the keyboard,
+        the 3D mouse and the experts never do; a policy does when it predicts a chunk). A rollout
+        that records nothing renders only those steps, and the teleop window need not wait for a
+        frame's images before stepping on: rendering is the simulation's largest cost."""
+        return False
 
     @property
     def done(self) -> bool:

@@ -88,8 +88,8 @@ class PolicyDevice(Device):
         return out
 
     @property
-    def wants_images(self) -> bool:
-        return not self.queue                       # the next step predicts a new chunk
+    def reads_images(self) -> bool:
+        return not self.queue                       # the next call predicts a new chunk
 
     def get_action(self, obs: Observation) -> JointCommand:
         self._remember(obs)

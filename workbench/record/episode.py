@@ -43,10 +43,12 @@ class EpisodeLoop:
     The episode is finished when the device is done, at the task's time limit, or (with
     `stop_after_success_s`, as in evaluation and teleop) once success has held that long.
     Without a device, the task's scripted expert acts. With `render_all` False, a step renders
-    the cameras only when the device will read them (`Device.wants_images`): for rollouts that
+    the cameras only when the device will read them (`Device.reads_images`): for rollouts that
     record nothing; the episode is the same, as rendering does not touch the physics. With a
-    `renderer` (sim.render_worker), obs_{t+1} is rendered in the worker while the caller handles
-    obs_t; `step()` returns every observation complete, as without one.
+    `renderer` (sim.render_worker), two frames are in flight: `step()` simulates t+1 and hands it
+    to the worker before it waits for the worker's images of t (rendered while this process drew
+    and recorded t-1), so the worker never waits for the physics; every observation `step()`
+    returns is complete, as without one.
     """
 
     def __init__(self, world: World, task: Task, seed: int, device: Device | None = None,
@@ -70,15 +72,18 @@ class EpisodeLoop:
                 or (self.hold is not None and self.held >= self.hold))
 
     def step(self) -> tuple[Observation, np.ndarray]:
-        obs = self._complete(self.obs)
+        obs = self.obs
+        if self.device.reads_images:
+            self._complete(obs)
         command = self.device.get_action(obs)
         if self.renderer is None:
-            self.obs = self.world.step(command, render=self.render_all or self.device.wants_images)
+            self.obs = self.world.step(command, render=self.render_all or self.device.reads_images)
         else:
             self.obs = self.world.step(command, render=False)
             self.renderer.submit(self.world)          # renders its cameras while this one renders the rest
             self.obs.images.update({c: self.world.render(c) for c in self.world.cameras
                                     if c not in self.renderer.cameras})
+            self._complete(obs)
         action = self.world.action
         self.t += 1
         if self.task.success(self.world):
@@ -96,7 +101,8 @@ class EpisodeLoop:
         return self.obs.images if len(self.obs.images) == len(self.world.cameras) else self.shown
 
     def _complete(self, obs: Observation) -> Observation:
-        if self.renderer is not None and self.renderer.pending:
+        """Collect the worker's images of `obs` (the oldest frame in flight) unless they are in."""
+        if self.renderer is not None and len(obs.images) < len(self.world.cameras):
             images = {**obs.images, **self.renderer.result()}
             obs.images = {c: images[c] for c in self.world.cameras}       # the world's order, as in process
         self.shown = obs.images

@@ -64,9 +64,12 @@ def _serve(conn, config, sensors, cameras) -> None:
 
 
 class RenderWorker:
-    """`submit(world)` starts rendering the world's current state; `result()` waits for its
-    images. One frame in flight at a time. `cameras`: the ones it renders (default: all); the
-    caller renders the others meanwhile, which balances the two processes' work."""
+    """`submit(world)` queues a render of the world's current state; `result()` waits for the
+    images of the oldest frame submitted. At most `DEPTH` frames in flight. `cameras`: the ones
+    it renders (default: all); the caller renders the others meanwhile, which balances the two
+    processes' work."""
+
+    DEPTH = 2
 
     def __init__(self, world, cameras: tuple[str, ...] | None = None):
         self.cameras = tuple(world.cameras) if cameras is None else tuple(cameras)
@@ -80,19 +83,19 @@ class RenderWorker:
                                    daemon=True, name="workbench-render")
         self.process.start()
         child.close()
-        self.pending = False
+        self.pending = 0                                 # frames submitted and not collected
 
     def reset(self, seed: int, scene) -> None:
         """The mirror rebuilds the scene the world was just reset to (same seed, same builder)."""
-        if self.pending:
+        while self.pending:
             self.result()
         self._send(("reset", seed, scene))
 
     def submit(self, world) -> None:
-        if self.pending:
-            raise RuntimeError("RenderWorker.submit: the previous frame was not collected")
+        if self.pending >= self.DEPTH:
+            raise RuntimeError(f"RenderWorker.submit: {self.pending} frames not collected")
         self._send(("render", snapshot(world)))
-        self.pending = True
+        self.pending += 1
 
     def result(self) -> dict[str, np.ndarray]:
         try:
@@ -100,7 +103,7 @@ class RenderWorker:
         except (EOFError, OSError):
             raise WorkbenchError(f"the render process stopped (exit code {self.process.exitcode}); "
                                  "the episodes saved so far are kept") from None
-        self.pending = False
+        self.pending -= 1
         return images
 
     def _send(self, msg) -> None:
