@@ -309,3 +309,21 @@ def test_encoder_layer_is_pytorchs_layer_bit_for_bit():
     assert torch.equal(x1.grad, x2.grad)
     for (name, p), q in zip(ref.named_parameters(), ours.parameters()):
         assert torch.allclose(p.grad, q.grad, rtol=1e-5, atol=1e-6), name
+
+
+def test_random_shift_is_an_edge_replicated_crop_per_image():
+    """The batched gather against the definition: pad by replicating the edge, crop at each
+    image's own offset (drawn from the generator as before)."""
+    import torch
+    from torch import nn
+
+    from workbench.learn.policy import random_shift
+
+    images = torch.randint(0, 255, (6, 9, 9, 3), dtype=torch.uint8, generator=torch.Generator().manual_seed(0))
+    pad, gen = 2, torch.Generator().manual_seed(4)
+    offsets = torch.randint(0, 2 * pad + 1, (6, 2), generator=gen)
+    padded = nn.functional.pad(images.permute(0, 3, 1, 2).float(), (pad,) * 4, mode="replicate")
+    expected = torch.stack([padded[i, :, dy:dy + 9, dx:dx + 9] for i, (dy, dx) in enumerate(offsets.tolist())])
+    got = random_shift(images, pad, torch.Generator().manual_seed(4))
+    assert got.dtype == torch.uint8 and torch.equal(got, expected.permute(0, 2, 3, 1).to(torch.uint8))
+    assert random_shift(images, 0, gen) is images

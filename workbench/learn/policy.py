@@ -173,7 +173,7 @@ class CameraEncoder(nn.Module):
 def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
     """[B, S, S, 3] uint8: each image shifted by up to `pad` pixels (edge-replicated), as DrQ and
     Diffusion Policy's crops do, so 50 demonstrations do not pin the policy to exact pixels.
-    One gather for the whole batch: an edge-replicated pad is a clamped index."""
+    One row gather for the whole batch (an edge-replicated pad is a clamped index)."""
     if pad <= 0:
         return images
     b, s = images.shape[0], images.shape[1]
@@ -181,7 +181,8 @@ def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> 
     span = torch.arange(s)
     rows = (offsets[:, :1] + span).clamp_(0, s - 1)                          # [B, S]
     cols = (offsets[:, 1:] + span).clamp_(0, s - 1)
-    return images[torch.arange(b)[:, None, None], rows[:, :, None], cols[:, None, :]]
+    pixel = torch.arange(b)[:, None, None] * (s * s) + rows[:, :, None] * s + cols[:, None, :]
+    return images.reshape(b * s * s, 3).index_select(0, pixel.reshape(-1)).reshape(b, s, s, 3)
 
 
 # --- observation tokenizer and encoder ---------------------------------------------------------
