@@ -256,7 +256,8 @@ def _train_figures(model, steps: int, history: int) -> tuple[float, int]:
                       sensors={m: rng.standard_normal((n, history, sc.channels), dtype=np.float32)
                                for m, sc in shapes.sensors.items()},
                       action=rng.standard_normal((n, shapes.action_dim), dtype=np.float32),
-                      chunks=np.minimum(np.arange(n)[:, None] + np.arange(cfg.horizon), n - 1), episode=np.zeros(n, int))
+                      chunks=np.minimum(np.arange(n)[:, None] + np.arange(cfg.horizon), n - 1),
+                      episode=np.zeros(n, int))
     model.train()
     dev, gen = torch.device("cpu"), torch.Generator().manual_seed(0)
     opt, sched, ema = optimiser(model, steps + 1)

@@ -48,7 +48,8 @@ def attention(attn: nn.MultiheadAttention, x: torch.Tensor, training: bool) -> t
     (bit for bit without dropout), without its [3, L, B, d] copies: a quarter of a small layer's
     CPU time in training."""
     b, n, d = x.shape
-    qkv = nn.functional.linear(x, attn.in_proj_weight, attn.in_proj_bias).view(b, n, 3, attn.num_heads, d // attn.num_heads)
+    heads = attn.num_heads
+    qkv = nn.functional.linear(x, attn.in_proj_weight, attn.in_proj_bias).view(b, n, 3, heads, d // heads)
     q, k, v = qkv.permute(2, 0, 3, 1, 4).unbind(0)                         # [B, heads, L, d / heads] each
     out = nn.functional.scaled_dot_product_attention(q, k, v, dropout_p=attn.dropout if training else 0.0)
     return attn.out_proj(out.transpose(1, 2).reshape(b, n, d))
