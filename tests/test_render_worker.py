@@ -57,6 +57,7 @@ def test_a_watched_take_in_the_window_records_the_headless_episode(tmp_path):
     for cam in h.images:
         assert np.array_equal(w.images[cam], h.images[cam]), cam
     assert np.array_equal(w.state, h.state) and np.array_equal(w.action, h.action)
+    assert w.record["device"] == h.record["device"] == "scripted"
 
 
 def test_a_render_worker_that_died_is_one_clear_error():

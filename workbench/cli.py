@@ -238,6 +238,9 @@ def _cmd_analyze(args) -> int:
 def _cmd_bench(args) -> int:
     from .experiment.bench import bench_experts, bench_policy, bench_pretrain, bench_sim
 
+    if args.display:
+        from .utils.display import require_display
+        require_display("bench teleop --display", "run it without --display (SDL's dummy driver)")
     results = []
     if args.what in ("sim", "all"):
         results += bench_sim(steps=args.steps)

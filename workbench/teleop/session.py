@@ -31,8 +31,8 @@ from .hud import AMBER, GREEN, READY, RECORDING, RED, REVIEW, Status
 from .window import SPACEMOUSE_HELP, LoopRate, TeleopWindow, world_frame
 
 NOTICE_S = 2.0                                      # how long "saved episode_0007" stays on screen
-# The render process draws the hand camera (the costlier one, up to 20 ms at 224 px in contact);
-# this process the front one (about 9 ms) beside physics, bag, HUD and flip: two equal halves.
+# The render process draws the hand camera (the costlier one, about 24 ms at 224 px in contact);
+# this process the front one (8-9 ms) beside physics, bag, HUD and flip: two equal halves.
 WORKER_CAMERAS = ("hand",)
 
 FrameHook = Callable[[int], None]
@@ -142,7 +142,8 @@ class Session:
             status.marked = None if status.marked is not None else not status.detected
         elif key in ("return", "enter") and status.state == REVIEW:
             success = status.detected if status.marked is None else status.marked
-            record = take.recorder.finish(self.task, loop.result(), self.device.name, success=success)
+            device = "scripted" if self.watch else self.device.name     # what drove the take
+            record = take.recorder.finish(self.task, loop.result(), device, success=success)
             self.announce(f"saved {self.ds.add(take.recorder.path, record)}", GREEN)
             take.recorder = None
             self.counts["saved"] += 1

@@ -1,3 +1,4 @@
 """Helpers every wing may use: errors, atomic files, run folders, worker pools, argument checks,
-config parsing, the project's paths, the display check and process memory. Imports nothing else of the package.
+config parsing, the project's paths, the display check and process memory. Imports nothing else
+of the package.
 """
