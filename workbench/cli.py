@@ -258,11 +258,9 @@ def _cmd_bench(args) -> int:
     else:
         sims = [r for r in results if "steps_per_s" in r and not r["name"].startswith("policy")]
         experts = [r for r in results if "success_rate" in r]
-        learn = [{k: v for k, v in r.items() if k != "config"} for r in results
-                 if "samples_per_s" in r and "preset" in r]
+        learn = [{k: v for k, v in r.items() if k != "config"} for r in results if "samples_per_s" in r and "preset" in r]
         columns = ("name", "median_ms", "p95_ms", "steps_per_s", "samples_per_s", "parameters")
-        policy = [{k: r.get(k, "") for k in columns}
-                  for r in results if r.get("name", "").startswith("policy")]
+        policy = [{k: r.get(k, "") for k in columns} for r in results if r.get("name", "").startswith("policy")]
         teleop = [r for r in results if r.get("name", "").startswith("teleop ") and "fps" in r]
         memory = [r for r in results if r.get("name", "").startswith("teleop session")]
         for rows in (sims, experts, learn, policy, teleop, memory):
