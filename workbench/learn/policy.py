@@ -91,9 +91,9 @@ PRESETS = {
     # The paper's numbers: DiT-style policy, ResNet-18-GN per camera at 224 px, batch 64, 1000 epochs.
     "paper": PolicyConfig(),
     # Sized for a 2-core CPU (README lists every deviation).
-    # No dropout and one noise draw per observation: 1.7x the steps/s of dropout 0.1 and two draws
-    # (bench policy), 97 / 100 against 98 / 100 on validation seeds 1000-1099 (batch 128 as well:
-    # 92 / 100; README § Policy training).
+    # No dropout and one noise draw per observation: with EncoderLayer, 2.2x the steps/s of dropout
+    # 0.1 and two draws, 98 / 100 as before on validation seeds 1000-1099 (batch 128: 94 and 92 / 100;
+    # README § Policy training).
     "quick": PolicyConfig(image_size=64, image_encoder="cnn", image_pool="keypoints", random_shift=4, hidden=128,
                           heads=4, ff=256, layers=3, dropout=0.0, epochs=7, batch=64, lr=1e-3, betas=(0.9, 0.999),
                           warmup_steps=200, noise_per_obs=1, relative_actions=True, sensor_preset="quick"),
@@ -408,7 +408,7 @@ class EMA:
     def update(self, model: nn.Module) -> None:
         """One fused lerp over every floating tensor (a per-tensor loop cost ~10 % of a CPU step)."""
         self.step += 1
-        state = model.state_dict(keep_vars=False)
+        state = model.state_dict()
         floats = [k for k, v in state.items() if v.dtype.is_floating_point]
         torch._foreach_lerp_([self.shadow[k] for k in floats], [state[k].float() for k in floats],
                              1 - self.decay())

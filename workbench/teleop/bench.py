@@ -2,8 +2,8 @@
 
 A scripted PickCup take (approach, contact, lift) at each image size, each frame as in a session:
 world step (physics, sensors, both cameras), bag write, the HUD drawn from the world, the display
-flip; once with the cameras rendered in process and once with the session's render worker, where
-the world step only waits for the render of the step before, which ran beside the other parts.
+flip; once with the cameras rendered in process and once with the session's render worker (two
+frames in flight), where the world step waits only for the hand camera rendered beside the rest.
 Under SDL's dummy driver by default, where the flip costs nothing; with `display=True` into a
 window on $DISPLAY (an X server, Xvfb included), where it costs what it does on screen.
 """
