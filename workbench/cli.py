@@ -8,10 +8,10 @@ import signal
 import sys
 from pathlib import Path
 
-from .utils.cliargs import (Parser, dataset_dir, fail, float_range, int_range, os_error_line, out_dir, out_file,
-                             run_of, seed_int)
+from .utils.cliargs import (Parser, dataset_dir, exit_code, float_range, int_range, out_dir, out_file, run_of,
+                             seed_int)
 from .utils.errors import WorkbenchError
-from .utils.streams import guard_streams, silence_stdout
+from .utils.streams import guard_streams
 
 MAX_WORKERS = 64
 
@@ -160,7 +160,7 @@ def _cmd_pretrain(args) -> int:
     if s.get("image_encoder", "none") != "none":
         print(f"image encoder: {s['image_encoder']}")
     if s["interrupted"]:
-        print("workbench pretrain: interrupted", file=sys.stderr)
+        print(f"workbench pretrain: {s.get('stopped') or 'interrupted'}", file=sys.stderr)
         return 130
     return 0
 
@@ -184,11 +184,12 @@ def _cmd_train(args) -> int:
         s = e.summary
         kept = (f"keeps the checkpoint of epoch {s['epochs']} of {s['of']} (--resume continues it)" if s["epochs"]
                 else "has no checkpoint yet (interrupted in the first epoch)")
-        print(f"workbench train: interrupted; {s['out']} {kept}", file=sys.stderr)
+        print(f"workbench train: {s['stopped'] or 'interrupted'}; {s['out']} {kept}", file=sys.stderr)
         return 130
     speed = f", {s['steps_per_s']:.2f} steps/s" if s["steps_per_s"] else ""
+    ranks = f" x {s['world_size']} {s['backend']} processes" if s["world_size"] > 1 else ""
     print(f"{s['out']}: {s['obs']} policy for {s['task']}, {s['epochs']} epochs on {s['samples']} samples "
-          f"({s['parameters'] / 1e6:.2f} M parameters, {s['device']}) in {s['seconds']:.0f} s{speed}, "
+          f"({s['parameters'] / 1e6:.2f} M parameters, {s['device']}{ranks}) in {s['seconds']:.0f} s{speed}, "
           f"peak memory {s['peak_rss_mib']:.0f} MiB; final loss {s['loss']:.4f}")
     return 0
 
@@ -478,18 +479,8 @@ def main(argv: list[str] | None = None) -> int:
         return rc
     except SystemExit as e:                # the parser's own exit: --help, or its one error line
         return e.code if isinstance(e.code, int) else 0
-    except WorkbenchError as e:
-        return fail(verb, str(e))
-    except BrokenPipeError:                # the reader went away (`workbench info DIR | head`): not an error
-        silence_stdout()
-        return 0
-    except OSError as e:
-        if e.filename == "stdout":
-            silence_stdout()
-        return fail(verb, os_error_line(e))
-    except KeyboardInterrupt:
-        print(f"workbench{f' {verb}' if verb else ''}: interrupted", file=sys.stderr)
-        return 130
+    except (WorkbenchError, OSError, KeyboardInterrupt) as e:
+        return exit_code(verb, e)
 
 
 def _terminate_as_interrupt(signum, frame):

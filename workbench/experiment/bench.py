@@ -246,7 +246,8 @@ def _train_figures(model, steps: int, history: int) -> tuple[float, int]:
     random shift, loss, backward, AdamW, LR schedule, EMA) on synthetic data, after one warm-up."""
     import torch
 
-    from ..learn.train import PolicyData, autocast_for, optimiser, train_step
+    from ..learn.steps import autocast_for, optimiser, train_step
+    from ..learn.train import PolicyData
 
     cfg, shapes = model.cfg, model.shapes
     n, s, rng = 4 * cfg.batch, cfg.image_size, np.random.default_rng(0)

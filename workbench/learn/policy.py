@@ -170,14 +170,18 @@ class CameraEncoder(nn.Module):
         return self.project(pooled)
 
 
-def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:
+def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator,
+                 draws: tuple[int, int] | None = None) -> torch.Tensor:
     """[B, S, S, 3] uint8: each image shifted by up to `pad` pixels (edge-replicated), as DrQ and
     Diffusion Policy's crops do, so 50 demonstrations do not pin the policy to exact pixels.
-    One row gather for the whole batch (an edge-replicated pad is a clamped index)."""
+    One row gather for the whole batch (an edge-replicated pad is a clamped index). `draws`
+    (first row, global batch size): the images are those rows of a larger batch, whose shifts
+    are drawn whole (`distributed`)."""
     if pad <= 0:
         return images
     b, s = images.shape[0], images.shape[1]
-    offsets = torch.randint(0, 2 * pad + 1, (b, 2), generator=generator) - pad
+    first, total = draws or (0, b)
+    offsets = (torch.randint(0, 2 * pad + 1, (total, 2), generator=generator) - pad)[first:first + b]
     span = torch.arange(s)
     rows = (offsets[:, :1] + span).clamp_(0, s - 1)                          # [B, S]
     cols = (offsets[:, 1:] + span).clamp_(0, s - 1)
@@ -362,8 +366,11 @@ class DiffusionPolicy(nn.Module):
         return torch.cat([arm, arm.new_zeros(arm.shape[0], self.shapes.action_dim - 6)], dim=1)[:, None]
 
     # training
-    def loss(self, obs: dict, actions: torch.Tensor, generator: torch.Generator | None = None) -> torch.Tensor:
-        """ε-prediction MSE; `noise_per_obs` noise draws share one observation encoding."""
+    def loss(self, obs: dict, actions: torch.Tensor, generator: torch.Generator | None = None,
+             draws: tuple[int, int] | None = None) -> torch.Tensor:
+        """ε-prediction MSE; `noise_per_obs` noise draws share one observation encoding. `draws`
+        (first row, global batch size): the samples are those rows of a larger batch, whose noise
+        and timesteps are drawn whole (`distributed`)."""
         conds = self.encoder(self.normalize_obs(obs))
         k = self.cfg.noise_per_obs
         ref = self.action_reference(obs)
@@ -371,8 +378,11 @@ class DiffusionPolicy(nn.Module):
             actions = actions - ref
         x0 = self.normalize_actions(actions).repeat_interleave(k, 0)
         conds = [c.repeat_interleave(k, 0) for c in conds]
-        noise = torch.randn(x0.shape, generator=generator, device="cpu").to(x0.device)
-        t = torch.randint(0, self.cfg.train_timesteps, (x0.shape[0],), generator=generator, device="cpu").to(x0.device)
+        first, total = draws or (0, actions.shape[0])
+        keep = slice(first * k, first * k + x0.shape[0])
+        noise = torch.randn((total * k, *x0.shape[1:]), generator=generator, device="cpu")[keep].to(x0.device)
+        t = torch.randint(0, self.cfg.train_timesteps, (total * k,), generator=generator, device="cpu")[keep]
+        t = t.to(x0.device)
         noisy = self.train_scheduler.add_noise(x0, noise, t)
         return nn.functional.mse_loss(self.noise_net(noisy, t, conds), noise)
 

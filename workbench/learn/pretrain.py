@@ -24,11 +24,31 @@ from .. import __version__
 from ..data.dataset import Episode, load_dataset
 from ..utils.config import from_dict
 from ..utils.errors import WorkbenchError
-from ..utils.fsio import atomic_save_safetensors, atomic_savefig, atomic_write_json, read_json, read_safetensors
+from ..utils.fsio import (
+    atomic_save_safetensors,
+    atomic_savefig,
+    atomic_write_json,
+    read_json,
+    read_safetensors,
+)
 from ..utils.runs import RunFolder, require_run
 from .contrastive import BatchSampler, Objective, propra_weights
-from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig, read_resnet18_weights
-from .samples import MODALITIES, Normalizer, Samples, build_samples, sensor_histories, split_episodes
+from .distributed import Ranks, gather, launched, peers_watched, wrap
+from .encoders import (
+    AnchorEncoder,
+    ImageEncoder,
+    SensorEncoder,
+    SensorEncoderConfig,
+    read_resnet18_weights,
+)
+from .samples import (
+    MODALITIES,
+    Normalizer,
+    Samples,
+    build_samples,
+    sensor_histories,
+    split_episodes,
+)
 
 METHODS = ("propra", "image", "image-pair", "none")
 IMAGE_METHODS = ("image", "image-pair")
@@ -121,9 +141,26 @@ def embed(models: dict, batch: dict) -> tuple[torch.Tensor, dict[str, torch.Tens
     return anchor, sensors
 
 
-def train_step(models: dict, objective: Objective, opt: torch.optim.Optimizer, batch: dict) -> float:
-    """One optimiser step on one batch; returns the loss."""
-    loss, _ = objective(*embed(models, batch))
+class ContrastiveLoss(torch.nn.Module):
+    """The pretraining loss over the global batch as a module's forward, which DDP wraps: each
+    rank embeds its rows, and the objective sees every rank's embeddings (`distributed.gather`),
+    so every rank computes the loss one process would."""
+
+    def __init__(self, models: dict, objective: Objective, ranks: Ranks):
+        super().__init__()
+        self.models, self.objective, self.ranks = torch.nn.ModuleDict(models), objective, ranks
+
+    def forward(self, batch: dict) -> torch.Tensor:
+        anchor, sensors = embed(self.models, batch)
+        anchor = gather(anchor, self.ranks)
+        return self.objective(anchor, {m: gather(e, self.ranks) for m, e in sensors.items()})[0]
+
+
+def train_step(models: dict, objective: Objective, opt: torch.optim.Optimizer, batch: dict,
+               loss_fn: ContrastiveLoss | None = None) -> float:
+    """One optimiser step on one batch (under torchrun: this rank's rows, `loss_fn` the
+    DDP-wrapped loss); returns the loss."""
+    loss = loss_fn(batch) if loss_fn is not None else objective(*embed(models, batch))[0]
     opt.zero_grad(set_to_none=True)
     loss.backward()
     opt.step()
@@ -150,7 +187,9 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
         raise WorkbenchError(str(e)) from None
     image_state = read_resnet18_weights(image_weights) if image_weights is not None else None
     out = Path(out)
-    run = RunFolder(out, "pretrain", overwrite=overwrite)       # refused now, before any work
+    ranks = launched()                  # torchrun's processes, or this one alone
+    run = RunFolder(out, "pretrain", overwrite=overwrite,       # refused now, before any work
+                    info={"distributed": ranks.describe()})
     ds = load_dataset(data, images=uses_images, image_size=cfg.image_size if uses_images else None,
                       expect_channels=CHANNELS)
     if uses_images:
@@ -180,11 +219,14 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
         "config": dataclasses.asdict(cfg), "anchor_dim": int(samples.anchor.shape[1]), "channels": CHANNELS,
         "train_episodes": [samples.names[i] for i in train_eps], "val_episodes": [samples.names[i] for i in val_eps],
         "samples": {"train": int(len(train)), "val": int(len(val))}, "image_encoder": image_init,
+        "distributed": ranks.describe(),
     }
 
     def save_checkpoint(extra: dict) -> None:
-        atomic_save_safetensors(out / "encoders.safetensors", _state_dict(models, objective))
-        atomic_write_json(out / "config.json", {**meta, **extra})
+        if ranks.main:
+            atomic_save_safetensors(out / "encoders.safetensors", _state_dict(models, objective))
+            atomic_write_json(out / "config.json", {**meta, **extra})
+        ranks.barrier()
 
     # Fixed validation batches; InfoNCE is measured at the training batch size where possible.
     val_bs = min(cfg.batch, len(val))
@@ -199,15 +241,18 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
             m.train()
         return float(np.mean(losses))
 
-    with run:
-        atomic_write_json(out / "normalizer.json", norm.to_json())
+    ranks.barrier()                      # every rank has checked the folder before rank 0 takes it
+    with ranks.folder(run):
+        if ranks.main:
+            atomic_write_json(out / "normalizer.json", norm.to_json())
         if method == "none":          # untrained encoders for transfer: nothing to align against
             save_checkpoint({"best_epoch": 0, "best_val_loss": None})
-            run.finish()
+            ranks.folder(run).finish()
+            ranks.barrier()
             return {"method": method, "epochs": 0, "best_epoch": 0, "best_val_loss": None, "interrupted": False,
                     "checkpoint": True, "out": str(out)}
         from ..data.rerun_log import training_recording
-        logger = training_recording(rerun, rerun_save, "workbench-pretrain")
+        logger = training_recording(rerun, rerun_save, "workbench-pretrain") if ranks.main else None
         curve = [{"epoch": 0, "train_loss": None, "val_loss": validate(), "temperature": float(objective.tau.detach())}]
         summary = {"method": method, "initial_val_loss": curve[0]["val_loss"],
                    "log_val_batch": float(np.log(val_bs)), "image_encoder": image_init}
@@ -220,54 +265,63 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
                                      cfg.weight_factor)
         sampler = BatchSampler(samples.episode[train], samples.step[train], cfg.batch, rng, weights,
                                cfg.hard_fraction if method == "propra" else 0.0)
+        ranks.check_batch(sampler.batch, f"pretrain --preset {preset}")
+        rows = ranks.rows(sampler.batch)[0]
+        loss_fn = wrap(ContrastiveLoss(models, objective, ranks), ranks) if ranks.distributed else None
+        ranks.seed_dropout(seed)
         params = [p for m in models.values() for p in m.parameters()] + list(objective.parameters())
         opt = torch.optim.AdamW(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
         epochs = cfg.epochs
-        best, best_epoch, interrupted = None, 0, False
+        best, best_epoch, interrupted, stopped = None, 0, False, None
         load_s = step_s = 0.0
         from tqdm import tqdm
-        bar = tqdm(range(1, epochs + 1), desc=f"pretrain {method}", unit="epoch", disable=not progress,
-                   dynamic_ncols=True)
+        bar = tqdm(range(1, epochs + 1), desc=f"pretrain {method}", unit="epoch",
+                   disable=not (progress and ranks.main), dynamic_ncols=True)
         try:
-            for epoch in bar:
-                losses = []
-                for idx in sampler:
-                    t0 = time.perf_counter()
-                    batch = batcher(train[idx])
-                    t1 = time.perf_counter()
-                    losses.append(train_step(models, objective, opt, batch))
-                    t2 = time.perf_counter()
-                    load_s += t1 - t0
-                    step_s += t2 - t0
-                v = validate()
-                curve.append({"epoch": epoch, "train_loss": float(np.mean(losses)), "val_loss": v,
-                              "temperature": float(objective.tau.detach())})
-                if best is None or v < best:
-                    best, best_epoch = v, epoch
-                    save_checkpoint({"best_epoch": best_epoch, "best_val_loss": best})
-                bar.set_postfix(train=f"{curve[-1]['train_loss']:.3f}", val=f"{v:.3f}",
-                                tau=f"{float(objective.tau.detach()):.3f}")
-                if logger is not None:
-                    logger.set_time("epoch", sequence=epoch)
-                    import rerun as rr
-                    logger.log("pretrain/loss/train", rr.Scalars(curve[-1]["train_loss"]))
-                    logger.log("pretrain/loss/val", rr.Scalars(v))
-                    logger.log("pretrain/temperature", rr.Scalars(float(objective.tau.detach())))
-        except KeyboardInterrupt:
+            with peers_watched():
+                for epoch in bar:
+                    losses = []
+                    for idx in sampler:
+                        t0 = time.perf_counter()
+                        batch = batcher(train[idx[rows]])
+                        t1 = time.perf_counter()
+                        losses.append(train_step(models, objective, opt, batch, loss_fn))
+                        t2 = time.perf_counter()
+                        load_s += t1 - t0
+                        step_s += t2 - t0
+                    v = validate()
+                    curve.append({"epoch": epoch, "train_loss": float(np.mean(losses)), "val_loss": v,
+                                  "temperature": float(objective.tau.detach())})
+                    if best is None or v < best:
+                        best, best_epoch = v, epoch
+                        save_checkpoint({"best_epoch": best_epoch, "best_val_loss": best})
+                    bar.set_postfix(train=f"{curve[-1]['train_loss']:.3f}", val=f"{v:.3f}",
+                                    tau=f"{float(objective.tau.detach()):.3f}")
+                    if logger is not None:
+                        logger.set_time("epoch", sequence=epoch)
+                        import rerun as rr
+                        logger.log("pretrain/loss/train", rr.Scalars(curve[-1]["train_loss"]))
+                        logger.log("pretrain/loss/val", rr.Scalars(v))
+                        logger.log("pretrain/temperature", rr.Scalars(float(objective.tau.detach())))
+        except KeyboardInterrupt as e:
             interrupted = True           # the best checkpoint so far (if any) is on disk
+            stopped = str(e) or None     # why, where another rank stopped the job (distributed.PeerStopped)
         finally:
             bar.close()
-        _write_curve(out, curve)
         meta_extra = {"best_epoch": best_epoch, "best_val_loss": best, "interrupted": interrupted,
                       "epochs_done": len(curve) - 1, "load_share": load_s / max(step_s, 1e-9)}
-        atomic_write_json(out / "config.json", {**meta, **meta_extra})
-        run.finish("interrupted" if interrupted else "complete")
+        if ranks.main:
+            _write_curve(out, curve)
+            atomic_write_json(out / "config.json", {**meta, **meta_extra})
+        ranks.folder(run).finish("interrupted" if interrupted else "complete")
+    if not interrupted:
+        ranks.barrier()                  # the folder is complete and unlocked before any rank reads it
     if logger is not None:
         if best_epoch:
             _log_embeddings(logger, out, samples, val_eps, method)
         logger.flush()
     return {**summary, "best_val_loss": best, "best_epoch": best_epoch, "epochs": len(curve) - 1,
-            "interrupted": interrupted, "checkpoint": best_epoch > 0, "load_share": meta_extra["load_share"],
+            "interrupted": interrupted, "stopped": stopped, "checkpoint": best_epoch > 0, "load_share": meta_extra["load_share"],
             "out": str(out)}
 
 

@@ -17,8 +17,8 @@ config.json (everything needed to rebuild the policy), curve.json and curve.png.
 Determinism and resumption: every epoch's sample order, diffusion noise, augmentation and
 dropout draw from streams seeded by (seed, epoch), and a checkpoint is written after every
 epoch, so `--resume` continues from the last one and ends where an uninterrupted run would.
-The loop is one function over plain tensors; for several GPUs it would take a
-DistributedSampler-style split of `order` and a DDP wrapper around `model`.
+Under torchrun the same loop runs data-parallel (`distributed`): each rank takes its share of
+every global batch, DDP averages the gradients, and rank 0 writes the run folder.
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import pickle
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,16 +40,33 @@ from ..data.dataset import Dataset, load_dataset
 from ..data.state import STATE_DIM, STATE_REPRESENTATION, state_features
 from ..utils.config import from_dict
 from ..utils.errors import WorkbenchError
-from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, check_fields,
-                          read_json, read_safetensors)
+from ..utils.fsio import (
+    atomic_save_safetensors,
+    atomic_savefig,
+    atomic_write,
+    atomic_write_json,
+    check_fields,
+    read_json,
+    read_safetensors,
+)
 from ..utils.memory import peak_rss_mib
 from ..utils.runs import RunFolder, require_run
+from .distributed import Ranks, launched, peers_watched, wrap
 from .encoders import SensorEncoderConfig
-from .policy import (EMA, PRESETS, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,
-                     random_shift)
+from .policy import (
+    EMA,
+    PRESETS,
+    DiffusionPolicy,
+    PolicyConfig,
+    PolicyShapes,
+    config_from_json,
+    config_to_json,
+    random_shift,
+)
 from .pretrain import CHANNELS, build_models, dataset_task, load_encoders
 from .pretrain import PRESETS as PRETRAIN_PRESETS
 from .samples import MODALITIES, sensor_histories
+from .steps import PolicyLoss, autocast_for, epoch_streams, optimiser, train_epoch
 
 RAW, EMA_WEIGHTS, STATE, CONFIG = "policy.safetensors", "policy_ema.safetensors", "train_state.pt", "config.json"
 # config.json's fields that readers use (eval, --resume, `workbench run`), with their kinds.
@@ -130,10 +148,13 @@ class PolicyData:
                    np.concatenate(action).astype(np.float32), np.concatenate(chunks), np.concatenate(episode))
 
     def batch(self, idx: np.ndarray, device: torch.device, shift: int = 0,
-              generator: torch.Generator | None = None) -> tuple[dict, torch.Tensor]:
-        """Observation dict (raw units) and the [B, H, A] action chunks of the samples `idx`."""
-        images = {c: random_shift(torch.from_numpy(v[idx]), shift, generator) if shift else torch.from_numpy(v[idx])
-                  for c, v in self.images.items()}
+              generator: torch.Generator | None = None, rows: slice | None = None) -> tuple[dict, torch.Tensor]:
+        """Observation dict (raw units) and the [B, H, A] action chunks of the samples `idx`, or
+        of its `rows` (a rank's share; the shifts are drawn for the whole of `idx`)."""
+        draws = (0, len(idx)) if rows is None else (rows.start, len(idx))
+        idx = idx if rows is None else idx[rows]
+        images = {c: random_shift(torch.from_numpy(v[idx]), shift, generator, draws) if shift
+                  else torch.from_numpy(v[idx]) for c, v in self.images.items()}
         obs = {"images": {c: v.to(device) for c, v in images.items()},
                "state": torch.from_numpy(self.state[idx]).to(device),
                "joints": torch.from_numpy(self.joints[idx]).to(device)}
@@ -184,32 +205,17 @@ def shapes_from_json(data: dict, source: str = "policy config") -> PolicyShapes:
                          for m, sc in data["sensors"].items()})
 
 
-def pick_device(name: str | None) -> torch.device:
-    if name in (None, "auto"):
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise WorkbenchError("--device cuda: no CUDA device is available (use --device cpu or auto)")
-    return torch.device(name)
+def _note_world_size(previous: dict, ranks: Ranks) -> None:
+    was = (previous.get("distributed") or {}).get("world_size", 1)
+    if was != ranks.world:
+        print(f"train --resume: the run was trained by {was} process(es), now {ranks.world}: the global batch and "
+              "its sample order are the same, so it continues as it began (up to float summation order)",
+              file=sys.stderr)
 
 
 def _state_dict(model_or_shadow) -> dict[str, torch.Tensor]:
     sd = model_or_shadow if isinstance(model_or_shadow, dict) else model_or_shadow.state_dict()
     return {k: v.detach().to("cpu").clone().contiguous() for k, v in sd.items()}
-
-
-def _lr_lambda(warmup: int, total: int):
-    def f(step: int) -> float:
-        if step < warmup:
-            return (step + 1) / warmup
-        return 0.5 * (1 + math.cos(math.pi * min(1.0, (step - warmup) / max(1, total - warmup))))
-    return f
-
-
-def _epoch_streams(seed: int, epoch: int) -> tuple[np.random.Generator, torch.Generator]:
-    key = np.random.SeedSequence([seed, epoch])
-    torch.manual_seed(int(key.generate_state(1)[0]))          # dropout
-    gen = torch.Generator().manual_seed(int(key.generate_state(2)[1]))
-    return np.random.default_rng(key), gen
 
 
 # --- training ----------------------------------------------------------------------------------
@@ -227,7 +233,9 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     if obs == "vision" and encoders is not None:
         raise WorkbenchError("--obs vision takes no --encoders: the vision-only policy has no fingertip tokens")
     out = Path(out)
-    run = RunFolder(out, "train", overwrite=overwrite, resume=resume)     # checks only; refuses another run
+    ranks = launched()                  # torchrun's processes, or this one alone
+    run = RunFolder(out, "train", overwrite=overwrite, resume=resume,     # checks only; refuses another run
+                    info={"distributed": ranks.describe()})
     previous = _check_resume(run, data, encoders, obs, preset, seed) if resume else None
     try:   # a resumed run keeps its own config (only --epochs may extend it)
         base = (config_from_json(previous["policy"], str(out / CONFIG)) if previous
@@ -236,7 +244,10 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
         cfg = dataclasses.replace(base, **changes)
     except (ValueError, TypeError) as e:
         raise WorkbenchError(f"policy config: {e}") from None
-    dev = pick_device(device)
+    ranks.check_batch(cfg.batch, f"--preset {preset}")
+    if previous is not None and ranks.main:
+        _note_world_size(previous, ranks)
+    dev = ranks.device(device)
 
     sensors = sensor_input(encoders, cfg.sensor_preset, seed) if cfg.uses_sensors else None
     ds = load_dataset(data, images=True, image_size=cfg.image_size)
@@ -251,6 +262,7 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     start_epoch, curve = 0, {"epochs": [], "steps": []}
     if previous is not None:
         start_epoch, curve = _load_checkpoint(out, model, opt, sched, ema, previous, dev)
+    loss_fn = wrap(PolicyLoss(model), ranks) if ranks.distributed else None
 
     meta = {
         "kind": "workbench policy", "software": f"workbench {__version__}", "preset": preset, "seed": seed,
@@ -265,13 +277,14 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
         "normalizers": {k: v.tolist() for k, v in model.state_dict().items()
                         if k.endswith(("_mean", "_std", "_low", "_high")) and "." not in k},
         "device": str(dev), "parameters": sum(p.numel() for p in model.parameters()),
+        "distributed": ranks.describe(),
     }
     autocast = autocast_for(dev)
     from ..data.rerun_log import training_recording
-    logger = training_recording(rerun, rerun_save, "workbench-train")
+    logger = training_recording(rerun, rerun_save, "workbench-train") if ranks.main else None
     from tqdm import tqdm
     bar = tqdm(total=total_steps, initial=start_epoch * steps_per_epoch, desc=f"train {obs}", unit="step",
-               disable=not progress, dynamic_ncols=True)
+               disable=not (progress and ranks.main), dynamic_ncols=True)
     t_start, interrupted = time.perf_counter(), False
 
     def log_steps(step: int, loss: float) -> None:
@@ -281,79 +294,45 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
             logger.log("train/loss", _rr().Scalars(loss))
 
     model.train()
-    with run:
+    ranks.barrier()                      # every rank has checked the folder before rank 0 takes it
+    stopped = None
+    with ranks.folder(run):
         try:
-            for epoch in range(start_epoch, cfg.epochs):
-                rng, gen = _epoch_streams(seed, epoch)
-                losses = _train_epoch(model, opt, sched, ema, pdata, rng.permutation(len(pdata)), gen, dev,
-                                      autocast, epoch, log_steps, bar)
-                curve["epochs"].append({"epoch": epoch + 1, "loss": float(np.mean(losses)),
-                                        "lr": sched.get_last_lr()[0]})
-                _save_checkpoint(out, model, opt, sched, ema, {**meta, "epochs_done": epoch + 1,
-                                                               "complete": epoch + 1 == cfg.epochs}, curve)
-                if on_epoch_end is not None:
-                    on_epoch_end(epoch + 1)
-        except KeyboardInterrupt:
+            with peers_watched():
+                for epoch in range(start_epoch, cfg.epochs):
+                    rng, gen = epoch_streams(seed, epoch)
+                    ranks.seed_dropout(seed, epoch)
+                    losses = train_epoch(model, opt, sched, ema, pdata, rng.permutation(len(pdata)), gen, dev,
+                                         autocast, epoch, log_steps, bar, ranks=ranks, loss_fn=loss_fn)
+                    curve["epochs"].append({"epoch": epoch + 1, "loss": float(np.mean(losses)),
+                                            "lr": sched.get_last_lr()[0]})
+                    if ranks.main:
+                        _save_checkpoint(out, model, opt, sched, ema, {**meta, "epochs_done": epoch + 1,
+                                                                       "complete": epoch + 1 == cfg.epochs}, curve)
+                    ranks.barrier()
+                    if on_epoch_end is not None:
+                        on_epoch_end(epoch + 1)
+        except KeyboardInterrupt as e:
             interrupted = True            # the last epoch's checkpoint is on disk
+            stopped = str(e) or None      # why, where another rank stopped the job (distributed.PeerStopped)
         finally:
             bar.close()
             if logger is not None:
                 logger.flush()
-        run.finish("interrupted" if interrupted else "complete")
+        ranks.folder(run).finish("interrupted" if interrupted else "complete")
+    if not interrupted:
+        ranks.barrier()                  # the folder is complete and unlocked before any rank reads it
     epochs_done = curve["epochs"][-1]["epoch"] if curve["epochs"] else 0
     summary = {"out": str(out), "obs": obs, "task": task, "epochs": epochs_done, "of": cfg.epochs,
                "samples": len(pdata), "loss": curve["epochs"][-1]["loss"] if curve["epochs"] else None,
                "seconds": time.perf_counter() - t_start, "interrupted": interrupted, "device": str(dev),
-               "parameters": meta["parameters"], "peak_rss_mib": peak_rss_mib()}
+               "parameters": meta["parameters"], "peak_rss_mib": peak_rss_mib(), "stopped": stopped,
+               **ranks.describe()}
     steps = (epochs_done - start_epoch) * steps_per_epoch
     summary["steps_per_s"] = steps / summary["seconds"] if steps > 0 else None
     if interrupted:
         raise TrainingInterrupted(summary)
     return summary
-
-
-def optimiser(model: DiffusionPolicy, total_steps: int):
-    """AdamW, warm-up + cosine LR schedule and the EMA of the weights, as the config gives them."""
-    cfg = model.cfg
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, betas=cfg.betas, weight_decay=cfg.weight_decay,
-                            fused=True)       # one kernel over every tensor, CPU and CUDA
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, _lr_lambda(cfg.warmup_steps, total_steps))
-    return opt, sched, EMA(model, cfg.ema_power, cfg.ema_max)
-
-
-def autocast_for(dev: torch.device):
-    """bf16 on CUDA. Not on CPU: measured slower here on AMX-capable Xeons at the quick sizes."""
-    return torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
-
-
-def train_step(model, opt, sched, ema: EMA, pdata: PolicyData, idx: np.ndarray, gen: torch.Generator, dev,
-               autocast) -> torch.Tensor:
-    """One optimiser step on the samples `idx`: batch, loss, backward, AdamW, LR, EMA. Returns the
-    loss, still on the device (reading it forces a sync)."""
-    obs, actions = pdata.batch(idx, dev, model.cfg.random_shift, gen)
-    with autocast:
-        loss = model.loss(obs, actions, gen)
-    opt.zero_grad(set_to_none=True)
-    loss.backward()
-    opt.step()
-    sched.step()
-    ema.update(model)
-    return loss.detach()
-
-
-def _train_epoch(model, opt, sched, ema: EMA, pdata: PolicyData, order: np.ndarray, gen: torch.Generator, dev,
-                 autocast, epoch: int, log_steps, bar, window: int = 25) -> list[float]:
-    """One pass over `order` in batches; every `window` steps the mean loss goes to `log_steps`."""
-    cfg = model.cfg
-    step0 = epoch * math.ceil(len(order) / cfg.batch)
-    losses = []
-    for k in range(0, len(order), cfg.batch):
-        losses.append(float(train_step(model, opt, sched, ema, pdata, order[k:k + cfg.batch], gen, dev, autocast)))
-        if len(losses) % window == 0 or k + cfg.batch >= len(order):
-            log_steps(step0 + len(losses), float(np.mean(losses[-window:])))
-        bar.update(1)
-        bar.set_postfix(epoch=epoch + 1, loss=f"{np.mean(losses[-window:]):.4f}")
-    return losses
 
 
 class TrainingInterrupted(KeyboardInterrupt):

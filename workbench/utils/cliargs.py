@@ -24,6 +24,7 @@ from typing import Callable, NoReturn
 from .errors import WorkbenchError, one_line
 from .fsio import broken_link
 from .runs import require_run
+from .streams import silence_stdout
 
 SEED_MAX = 2**31 - 1      # what numpy, torch and pybullet all accept as a seed
 
@@ -170,5 +171,30 @@ def os_error_line(e: OSError) -> str:
 
 
 def fail(verb: str | None, message: str) -> int:
-    print(f"workbench{f' {verb}' if verb else ''}: error: {one_line(message)}", file=sys.stderr)
+    print(f"{_rank_prefix()}workbench{f' {verb}' if verb else ''}: error: {one_line(message)}", file=sys.stderr)
     return 2
+
+
+def exit_code(verb: str | None, e: BaseException) -> int:
+    """Where every verb's WorkbenchError, OSError and Ctrl-C (or SIGTERM) end: one stderr line and
+    the exit code (2 an error, 130 interrupted, 0 a reader that went away). Under torchrun the
+    ranks other than 0 stay silent about input errors and interrupts, which rank 0 reports the
+    same way, and name their rank on any other error."""
+    quiet = os.environ.get("RANK", "0") not in ("", "0")
+    if isinstance(e, KeyboardInterrupt):
+        if not quiet:
+            print(f"workbench{f' {verb}' if verb else ''}: interrupted", file=sys.stderr)
+        return 130
+    if isinstance(e, WorkbenchError):
+        return 2 if quiet else fail(verb, str(e))
+    if isinstance(e, BrokenPipeError):       # the reader went away (`workbench info DIR | head`): not an error
+        silence_stdout()
+        return 0
+    if e.filename == "stdout":
+        silence_stdout()
+    return fail(verb, os_error_line(e))
+
+
+def _rank_prefix() -> str:
+    rank = os.environ.get("RANK", "0")
+    return "" if rank in ("", "0") else f"[rank {rank}] "

@@ -63,6 +63,8 @@ def guard_streams() -> None:
             setattr(sys, name, open(fd, "w", closefd=False))
     if not isinstance(sys.stdout, NamedStream):
         sys.stdout = NamedStream(sys.stdout, "stdout")
+    if os.environ.get("RANK", "0") not in ("", "0"):     # under torchrun rank 0 prints what every rank would
+        silence_stdout()
 
 
 def silence_stdout() -> None:
