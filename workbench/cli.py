@@ -47,6 +47,8 @@ def _cmd_collect(args) -> int:
     load_task(args.task)                      # unknown task: list the valid ones, exit 2
     if args.headless and args.device != "scripted":
         raise WorkbenchError(f"--headless needs --device scripted; --device {args.device} is operated in the window")
+    if args.ray is not None and not args.headless:
+        raise WorkbenchError("--ray records on Ray actors, headless: it needs --device scripted --headless")
     if args.device != "scripted":
         require_display(f"--device {args.device}", "use --device scripted --headless")
     elif not args.headless:
@@ -56,7 +58,7 @@ def _cmd_collect(args) -> int:
     cfg = CollectConfig(task=args.task, out=args.out, episodes=args.episodes, device=args.device,
                         seed=args.seed, image_size=args.image_size, image_format=args.image_format,
                         workers=args.workers, keep_failures=args.keep_failures, rerun=args.rerun,
-                        rerun_save=args.rerun_save)
+                        rerun_save=args.rerun_save, ray=args.ray)
     first = split_of(args.seed)
     if first != "demonstrations":            # allowed (probe sets, studies), but never silently
         print(f"workbench collect: note: --seed {args.seed} lies in the {first} range (tasks/seeds.py); "
@@ -204,7 +206,7 @@ def _cmd_eval(args) -> int:
         require_viewer()
     cfg = EvalConfig(policy=Path(args.policy), task=args.task, trials=args.trials, seed=args.seed,
                      split=args.split, workers=args.workers, record=args.record, out=args.out, action_steps=args.action_steps,
-                     max_steps=args.max_steps, rerun=args.rerun, rerun_save=args.rerun_save)
+                     max_steps=args.max_steps, rerun=args.rerun, rerun_save=args.rerun_save, ray=args.ray)
     r = evaluate(cfg)
     rows = [{"seed": t["seed"], "success": "yes" if t["success"] else "no", "steps": t["steps"],
              "contact": "-" if t["contact_onset"] is None else t["contact_onset"],
@@ -310,6 +312,11 @@ def _add_rerun_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--rerun-save", metavar="FILE.rrd", type=out_file, help="log to an .rrd file (works headless)")
 
 
+def _add_ray_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--ray", nargs="?", const="", metavar="ADDRESS", help="the --workers are Ray actors (pip install "
+                   "-e '.[ray]'); ADDRESS as ray.init takes it: none (local or RAY_ADDRESS), auto, HOST:PORT")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .sim.cameras import SIZE_RANGE
 
@@ -335,6 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=1,
                          help="scripted: parallel processes (default 1)")
     collect.add_argument("--keep-failures", action="store_true", help="scripted: also save failed episodes")
+    _add_ray_flag(collect)
     _add_rerun_flags(collect)
     replay = sub.add_parser("replay", help="replay a recorded episode into Rerun")
     replay.add_argument("dir", type=dataset_dir, help="dataset folder, folder of rosbag2 bags, or one bag")
@@ -391,6 +399,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=seed_int, help="first trial seed (default: the start of --split's range)")
     ev.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=1,
                     help="parallel processes (results identical to serial)")
+    _add_ray_flag(ev)
     ev.add_argument("--record", type=out_dir, help="write each rollout as an episode bag into this dataset folder")
     ev.add_argument("--out", type=out_dir, help="folder for eval.json (default: the policy's run folder)")
     ev.add_argument("--action-steps", type=int_range(1), help="actions executed per prediction (default: the run's, 8)")

@@ -14,6 +14,7 @@ predicate and, for the report, the episode's contact onset from the tactile stre
 from __future__ import annotations
 
 import dataclasses
+import tempfile
 import time
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
@@ -30,6 +31,8 @@ from ..tasks import load_task
 from ..tasks.seeds import SPLITS, splits_of
 from ..utils.errors import WorkbenchError
 from ..utils.fsio import NUMBER, atomic_write_bytes, atomic_write_json
+from ..utils.raypool import check as check_ray
+from ..utils.raypool import pack, ray_pool, unpack
 from ..utils.workers import worker_pool
 
 SUCCESS_HOLD_S = 1.0
@@ -49,6 +52,7 @@ class EvalConfig:
     max_steps: int | None = None         # cap on a trial's length (default: the task's time limit)
     rerun: bool = False
     rerun_save: Path | None = None
+    ray: str | None = None               # the workers are Ray actors; "" Ray's default address
 
     def __post_init__(self):
         if self.trials < 1:
@@ -59,6 +63,8 @@ class EvalConfig:
             raise WorkbenchError(f"--split must be validation or test, got {self.split!r}")
         if self.max_steps is not None and self.max_steps < 1:
             raise WorkbenchError(f"--max-steps must be at least 1, got {self.max_steps}")
+        if self.ray is not None and (self.rerun or self.rerun_save):
+            raise WorkbenchError("--ray and --rerun/--rerun-save exclude each other: Ray's actors log nowhere")
 
 
 # eval.json, as `evaluate` writes it and `workbench run` reads it back.
@@ -176,6 +182,36 @@ def _worker_trial(args: tuple[int, int | None, int | None, str | None]) -> tuple
                      Path(record) if record else None)
 
 
+# Ray actors (`--ray`): the policy's files go to the object store once; a recorded bag comes back
+# as bytes, since a cluster's workers share no disk with this process.
+POLICY_FILES = ("run.json", "config.json", "policy_ema.safetensors")
+
+
+def _init_ray_worker(files: dict[str, bytes], task: str, image_size: int) -> None:
+    _init_worker(str(unpack(files, Path(tempfile.mkdtemp(prefix="workbench-policy-")))), task, image_size)
+
+
+def _ray_trial(args: tuple[int, int | None, int | None, bool]) -> tuple[dict, dict | None, dict | None]:
+    seed, action_steps, max_steps, record = args
+    if not record:
+        return (*_worker_trial((seed, action_steps, max_steps, None)), None)
+    with tempfile.TemporaryDirectory(prefix="workbench-rollout-") as tmp:
+        row, record_json = _worker_trial((seed, action_steps, max_steps, str(Path(tmp) / "episode")))
+        return row, record_json, pack(Path(tmp) / "episode")
+
+
+def _evaluate_on_ray(cfg: EvalConfig, seeds: list[int], paths: dict, size: int, done) -> None:
+    files = {name: (Path(cfg.policy) / name).read_bytes() for name in POLICY_FILES
+             if (Path(cfg.policy) / name).is_file()}
+    with ray_pool(cfg.ray or None, min(cfg.workers, len(seeds)), _init_ray_worker, (cfg.task, size),
+                  shared=files) as pool:
+        jobs = [(s, cfg.action_steps, cfg.max_steps, paths[s] is not None) for s in seeds]
+        for s, (row, record_json, bag) in zip(seeds, pool.map(_ray_trial, jobs)):     # in seed order
+            if bag is not None:
+                unpack(bag, paths[s])
+            done(row, record_json, paths[s])
+
+
 def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     """Roll the policy out `cfg.trials` times; writes and returns the eval.json report."""
     from tqdm import tqdm
@@ -191,6 +227,8 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
     seeds = trial_seeds(cfg, policy.train_seeds)
     size = int(policy.meta["render"]["image_size"])
     limit = task.max_steps(WorldConfig().control_hz)
+    if cfg.ray is not None:
+        check_ray(cfg.ray or None)
     writer = None
     if cfg.record is not None:               # a recording folder: one policy, one setting, each seed once
         writer = DatasetWriter(cfg.record, {
@@ -223,7 +261,9 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
 
     try:
         paths = {s: writer.tmp_path(s) if writer else None for s in seeds}
-        if cfg.workers == 1 or len(seeds) == 1 or logger is not None:
+        if cfg.ray is not None:
+            _evaluate_on_ray(cfg, seeds, paths, size, done)
+        elif cfg.workers == 1 or len(seeds) == 1 or logger is not None:
             import torch
             threads = torch.get_num_threads()
             torch.set_num_threads(1)            # the same arithmetic as in the workers
@@ -254,7 +294,7 @@ def evaluate(cfg: EvalConfig, progress: bool = True) -> dict:
         "policy_obs": policy.meta["obs"], "epochs": policy.meta["epochs_done"],
         "action_steps": cfg.action_steps or policy.config.action_steps, "horizon": policy.config.horizon,
         "max_steps": min(cfg.max_steps or limit, limit), "seeds": [seeds[0], seeds[-1]], "split": splits_of(seeds),
-        "workers": cfg.workers,
+        "workers": cfg.workers, "ray": cfg.ray,
         "wall_s": round(time.perf_counter() - start, 1),
         "inference_ms_median": round(float(np.median(inference)), 2),
         "inference_ms_p95": round(float(np.percentile(inference, 95)), 2),

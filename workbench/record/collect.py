@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import datetime
 import shutil
+import tempfile
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +26,8 @@ from ..sim.robot import ARM_JOINTS, FINGER_JOINTS
 from ..sim.world import World, WorldConfig
 from ..tasks import Task, load_task
 from ..utils.errors import WorkbenchError
+from ..utils.raypool import check as check_ray
+from ..utils.raypool import pack, ray_pool, unpack
 from ..utils.workers import worker_pool
 from .episode import EpisodeLoop, EpisodeResult
 
@@ -41,12 +45,15 @@ class CollectConfig:
     keep_failures: bool = False        # scripted only: also save episodes the expert failed
     rerun: bool = False
     rerun_save: Path | None = None
+    ray: str | None = None             # scripted only: the workers are Ray actors; "" Ray's default address
 
     def __post_init__(self):
         if self.episodes < 1:
             raise WorkbenchError(f"--episodes must be at least 1, got {self.episodes}")
         if self.workers < 1:
             raise WorkbenchError(f"--workers must be at least 1, got {self.workers}")
+        if self.ray is not None and (self.rerun or self.rerun_save):
+            raise WorkbenchError("--ray and --rerun/--rerun-save exclude each other: Ray's actors log nowhere")
 
     def settings(self) -> dict:
         return {"task": self.task, "seed": self.seed, "image_size": self.image_size,
@@ -142,6 +149,14 @@ def _record_seed(args: tuple[int, str, str]) -> tuple[int, dict, bool]:
     return seed, record, result.success
 
 
+def _record_seed_packed(args: tuple[int, str]) -> tuple[int, dict, bool, dict[str, bytes]]:
+    """`_record_seed` in a Ray actor: the bag comes back as bytes (a cluster shares no disk)."""
+    seed, image_format = args
+    with tempfile.TemporaryDirectory(prefix="workbench-episode-") as tmp:
+        _, record, success = _record_seed((seed, str(Path(tmp) / "episode"), image_format))
+        return seed, record, success, pack(Path(tmp) / "episode")
+
+
 def _progress(total: int, initial: int, desc: str):
     from tqdm import tqdm
     return tqdm(total=total, initial=initial, desc=desc, unit="ep", dynamic_ncols=True)
@@ -150,6 +165,8 @@ def _progress(total: int, initial: int, desc: str):
 def collect_scripted(cfg: CollectConfig) -> dict:
     """Record expert episodes until the folder holds `cfg.episodes`; returns a summary."""
     task = load_task(cfg.task)
+    if cfg.ray is not None:
+        check_ray(cfg.ray or None)
     with DatasetWriter(cfg.out, cfg.settings()) as ds:
         start = ds.count
         attempts, failures = 0, 0
@@ -170,7 +187,9 @@ def collect_scripted(cfg: CollectConfig) -> dict:
 
         try:
             logger = RerunLogger(spawn=cfg.rerun, save=cfg.rerun_save) if (cfg.rerun or cfg.rerun_save) else None
-            if cfg.workers == 1 or cfg.episodes - start <= 1 or logger is not None:
+            if cfg.ray is not None:
+                _collect_on_ray(cfg, ds, handle)
+            elif cfg.workers == 1 or cfg.episodes - start <= 1 or logger is not None:
                 world = make_world(cfg.image_size)
                 try:
                     while ds.count < cfg.episodes:
@@ -207,4 +226,22 @@ def _collect_parallel(cfg: CollectConfig, ds: DatasetWriter, handle) -> None:
             seed = min(pending)
             future, path = pending.pop(seed)
             _, record, success = future.result()
+            handle(seed, record, success, path)
+
+
+def _collect_on_ray(cfg: CollectConfig, ds: DatasetWriter, handle) -> None:
+    """`_collect_parallel` with Ray actors (`--ray`): the same seeds in flight, saved in seed
+    order, so the dataset is the same as the serial run's."""
+    next_seed = ds.next_seed
+    pending: deque[int] = deque()
+    with ray_pool(cfg.ray or None, cfg.workers, _init_worker, (cfg.task, cfg.image_size)) as pool:
+        while ds.count < cfg.episodes:
+            while len(pending) < min(2 * cfg.workers, cfg.episodes - ds.count):
+                pool.submit(_record_seed_packed, (next_seed, cfg.image_format))
+                pending.append(next_seed)
+                next_seed += 1
+            pending.popleft()
+            seed, record, success, files = pool.next()            # in submission order
+            path = ds.tmp_path(seed)
+            unpack(files, path)
             handle(seed, record, success, path)
