@@ -14,6 +14,7 @@ predicate and, for the report, the episode's contact onset from the tactile stre
 from __future__ import annotations
 
 import dataclasses
+import shutil
 import tempfile
 import time
 import xml.etree.ElementTree as ET
@@ -188,7 +189,11 @@ POLICY_FILES = ("run.json", "config.json", "policy_ema.safetensors")
 
 
 def _init_ray_worker(files: dict[str, bytes], task: str, image_size: int) -> None:
-    _init_worker(str(unpack(files, Path(tempfile.mkdtemp(prefix="workbench-policy-")))), task, image_size)
+    folder = unpack(files, Path(tempfile.mkdtemp(prefix="workbench-policy-")))
+    try:
+        _init_worker(str(folder), task, image_size)        # the policy is in memory once loaded
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
 
 
 def _ray_trial(args: tuple[int, int | None, int | None, bool]) -> tuple[dict, dict | None, dict | None]:

@@ -1,3 +1,4 @@
 """Learning: sensor/anchor/image encoders, PROPRA pretraining and its baselines, the probes, and
-the diffusion policy with its training. Imports `data`, `sim` and `utils`.
+the diffusion policy with its training (one process, or data-parallel under torchrun). Imports
+`data`, `sim` and `utils`.
 """

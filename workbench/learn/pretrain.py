@@ -24,31 +24,12 @@ from .. import __version__
 from ..data.dataset import Episode, load_dataset
 from ..utils.config import from_dict
 from ..utils.errors import WorkbenchError
-from ..utils.fsio import (
-    atomic_save_safetensors,
-    atomic_savefig,
-    atomic_write_json,
-    read_json,
-    read_safetensors,
-)
+from ..utils.fsio import atomic_save_safetensors, atomic_savefig, atomic_write_json, read_json, read_safetensors
 from ..utils.runs import RunFolder, require_run
 from .contrastive import BatchSampler, Objective, propra_weights
 from .distributed import Ranks, gather, launched, peers_watched, wrap
-from .encoders import (
-    AnchorEncoder,
-    ImageEncoder,
-    SensorEncoder,
-    SensorEncoderConfig,
-    read_resnet18_weights,
-)
-from .samples import (
-    MODALITIES,
-    Normalizer,
-    Samples,
-    build_samples,
-    sensor_histories,
-    split_episodes,
-)
+from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig, read_resnet18_weights
+from .samples import MODALITIES, Normalizer, Samples, build_samples, sensor_histories, split_episodes
 
 METHODS = ("propra", "image", "image-pair", "none")
 IMAGE_METHODS = ("image", "image-pair")
@@ -203,6 +184,8 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
     train = np.flatnonzero(np.isin(samples.episode, train_eps))
     val = np.flatnonzero(np.isin(samples.episode, val_eps))
     norm = Normalizer.fit(samples, train)
+    if method != "none":                 # the batch BatchSampler will draw
+        ranks.check_batch(min(cfg.batch, len(train)), f"pretrain --preset {preset}")
     batcher = Batcher(samples, norm, method, cfg.cameras)
     models = build_models(cfg, method, samples.anchor.shape[1], seed)
     objective = Objective(cfg.temperature, pair_weight=1.0 if method == "image-pair" else 0.0)
@@ -265,7 +248,6 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
                                      cfg.weight_factor)
         sampler = BatchSampler(samples.episode[train], samples.step[train], cfg.batch, rng, weights,
                                cfg.hard_fraction if method == "propra" else 0.0)
-        ranks.check_batch(sampler.batch, f"pretrain --preset {preset}")
         rows = ranks.rows(sampler.batch)[0]
         loss_fn = wrap(ContrastiveLoss(models, objective, ranks), ranks) if ranks.distributed else None
         ranks.seed_dropout(seed)
@@ -316,13 +298,15 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
         ranks.folder(run).finish("interrupted" if interrupted else "complete")
     if not interrupted:
         ranks.barrier()                  # the folder is complete and unlocked before any rank reads it
+    elif not ranks.main:
+        raise KeyboardInterrupt          # without a word: rank 0 says what is kept
     if logger is not None:
         if best_epoch:
             _log_embeddings(logger, out, samples, val_eps, method)
         logger.flush()
     return {**summary, "best_val_loss": best, "best_epoch": best_epoch, "epochs": len(curve) - 1,
-            "interrupted": interrupted, "stopped": stopped, "checkpoint": best_epoch > 0, "load_share": meta_extra["load_share"],
-            "out": str(out)}
+            "interrupted": interrupted, "stopped": stopped, "checkpoint": best_epoch > 0,
+            "load_share": meta_extra["load_share"], "out": str(out)}
 
 
 def dataset_task(ds) -> str | list[str] | None:

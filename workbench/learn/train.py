@@ -40,29 +40,14 @@ from ..data.dataset import Dataset, load_dataset
 from ..data.state import STATE_DIM, STATE_REPRESENTATION, state_features
 from ..utils.config import from_dict
 from ..utils.errors import WorkbenchError
-from ..utils.fsio import (
-    atomic_save_safetensors,
-    atomic_savefig,
-    atomic_write,
-    atomic_write_json,
-    check_fields,
-    read_json,
-    read_safetensors,
-)
+from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, check_fields,
+                          read_json, read_safetensors)
 from ..utils.memory import peak_rss_mib
 from ..utils.runs import RunFolder, require_run
 from .distributed import Ranks, launched, peers_watched, wrap
 from .encoders import SensorEncoderConfig
-from .policy import (
-    EMA,
-    PRESETS,
-    DiffusionPolicy,
-    PolicyConfig,
-    PolicyShapes,
-    config_from_json,
-    config_to_json,
-    random_shift,
-)
+from .policy import (EMA, PRESETS, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,
+                     random_shift)
 from .pretrain import CHANNELS, build_models, dataset_task, load_encoders
 from .pretrain import PRESETS as PRETRAIN_PRESETS
 from .samples import MODALITIES, sensor_histories
@@ -330,8 +315,8 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
                **ranks.describe()}
     steps = (epochs_done - start_epoch) * steps_per_epoch
     summary["steps_per_s"] = steps / summary["seconds"] if steps > 0 else None
-    if interrupted:
-        raise TrainingInterrupted(summary)
+    if interrupted:            # the other ranks stop without a word: rank 0 says what is kept
+        raise TrainingInterrupted(summary) if ranks.main else KeyboardInterrupt
     return summary
 
 

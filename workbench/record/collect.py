@@ -10,7 +10,6 @@ from __future__ import annotations
 import datetime
 import shutil
 import tempfile
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -232,16 +231,14 @@ def _collect_parallel(cfg: CollectConfig, ds: DatasetWriter, handle) -> None:
 def _collect_on_ray(cfg: CollectConfig, ds: DatasetWriter, handle) -> None:
     """`_collect_parallel` with Ray actors (`--ray`): the same seeds in flight, saved in seed
     order, so the dataset is the same as the serial run's."""
-    next_seed = ds.next_seed
-    pending: deque[int] = deque()
+    next_seed, in_flight = ds.next_seed, 0
     with ray_pool(cfg.ray or None, cfg.workers, _init_worker, (cfg.task, cfg.image_size)) as pool:
         while ds.count < cfg.episodes:
-            while len(pending) < min(2 * cfg.workers, cfg.episodes - ds.count):
+            while in_flight < min(2 * cfg.workers, cfg.episodes - ds.count):
                 pool.submit(_record_seed_packed, (next_seed, cfg.image_format))
-                pending.append(next_seed)
-                next_seed += 1
-            pending.popleft()
+                in_flight, next_seed = in_flight + 1, next_seed + 1
             seed, record, success, files = pool.next()            # in submission order
+            in_flight -= 1
             path = ds.tmp_path(seed)
             unpack(files, path)
             handle(seed, record, success, path)

@@ -180,7 +180,7 @@ def exit_code(verb: str | None, e: BaseException) -> int:
     the exit code (2 an error, 130 interrupted, 0 a reader that went away). Under torchrun the
     ranks other than 0 stay silent about input errors and interrupts, which rank 0 reports the
     same way, and name their rank on any other error."""
-    quiet = os.environ.get("RANK", "0") not in ("", "0")
+    quiet = bool(_rank_prefix())
     if isinstance(e, KeyboardInterrupt):
         if not quiet:
             print(f"workbench{f' {verb}' if verb else ''}: interrupted", file=sys.stderr)
