@@ -94,3 +94,27 @@ def test_ray_bad_input_is_one_line_before_anything_is_created(tiny_policy, tmp_p
                       str(tmp_path / "d2"))
     assert done.returncode == 2 and "--ray records on Ray actors, headless" in done.stderr, done.stderr
     assert not (tmp_path / "data").exists() and not (tmp_path / "d2").exists() and not out.exists()
+
+
+def test_sigterm_during_eval_on_ray_is_an_interrupt_that_keeps_the_finished_rollouts(tiny_policy, tmp_path):
+    """Ray's driver installs its own SIGTERM handler (it exits at once with a C++ trace); the
+    verb's own handling (SIGTERM as Ctrl-C) must survive ray.init."""
+    import signal
+    import time
+    out = tmp_path / "rec"
+    job = subprocess.Popen([sys.executable, "-m", "workbench", "eval", "--policy", str(tiny_policy), "--task",
+                            "pick_cup", "--trials", "30", "--max-steps", "40", "--workers", "2", "--ray",
+                            "--record", str(out), "--out", str(tmp_path / "o")],
+                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.time() + 90
+        while not (out / "episode_0000").exists() and time.time() < deadline:
+            time.sleep(0.2)
+        job.send_signal(signal.SIGTERM)
+        _, err = job.communicate(timeout=60)
+    finally:
+        job.kill()
+    assert job.returncode == 130, err
+    assert err.strip().replace("\r", "\n").splitlines()[-1] == "workbench eval: interrupted", err
+    assert (out / "episode_0000").is_dir() and not list(out.glob(".tmp-*/episode/*.tmp"))

@@ -28,11 +28,6 @@ import torch.distributed as dist
 from ..utils.errors import WorkbenchError
 
 
-def env_rank() -> int:
-    """This process's global rank as torchrun set it (0 outside torchrun)."""
-    return int(os.environ.get("RANK", "0") or 0)
-
-
 @dataclass(frozen=True)
 class Ranks:
     rank: int = 0

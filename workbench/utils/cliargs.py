@@ -24,7 +24,7 @@ from typing import Callable, NoReturn
 from .errors import WorkbenchError, one_line
 from .fsio import broken_link
 from .runs import require_run
-from .streams import silence_stdout
+from .streams import silence_stdout, torchrun_rank
 
 SEED_MAX = 2**31 - 1      # what numpy, torch and pybullet all accept as a seed
 
@@ -180,7 +180,7 @@ def exit_code(verb: str | None, e: BaseException) -> int:
     the exit code (2 an error, 130 interrupted, 0 a reader that went away). Under torchrun the
     ranks other than 0 stay silent about input errors and interrupts, which rank 0 reports the
     same way, and name their rank on any other error."""
-    quiet = bool(_rank_prefix())
+    quiet = torchrun_rank() != 0
     if isinstance(e, KeyboardInterrupt):
         if not quiet:
             print(f"workbench{f' {verb}' if verb else ''}: interrupted", file=sys.stderr)
@@ -196,5 +196,5 @@ def exit_code(verb: str | None, e: BaseException) -> int:
 
 
 def _rank_prefix() -> str:
-    rank = os.environ.get("RANK", "0")
-    return "" if rank in ("", "0") else f"[rank {rank}] "
+    rank = torchrun_rank()
+    return f"[rank {rank}] " if rank else ""

@@ -10,7 +10,7 @@ cluster that RAY_ADDRESS names; "auto" joins the cluster started on this machine
 one thread and owns what `init` builds (its PyBullet DIRECT client, the policy). An actor that
 dies is restarted and its task retried by Ray (`max_restarts`, `max_task_retries`), so each
 item's result arrives exactly once. A cluster's workers do not share the driver's disk, so files
-travel as bytes (`pack`, `unpack`) and inputs go to the object store once (`put`).
+travel as bytes (`pack`, `unpack`) and a shared input goes to the object store once (`shared`).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import signal
 import socket
 from pathlib import Path
 from typing import Callable, Iterator
@@ -49,26 +50,33 @@ def _probe(address: str) -> None:
                              "`ray start --head` or give its address") from None
 
 
+def _target(address: str | None) -> str | None:
+    return address or os.environ.get("RAY_ADDRESS") or None
+
+
 def check(address: str | None) -> None:
     """What can be known before anything is created: Ray is installed, and an address answers."""
     ray = _ray()
-    target = address or os.environ.get("RAY_ADDRESS") or None
+    target = _target(address)
     if not ray.is_initialized() and target and target != "auto":
         _probe(target)
 
 
 def connect(address: str | None):
     """ray.init by Ray's conventions; returns ray and whether this call started it."""
+    check(address)
     ray = _ray()
     if ray.is_initialized():
         return ray, False
-    target = address or os.environ.get("RAY_ADDRESS") or None
-    if target and target != "auto":
-        _probe(target)
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        ray.init(address=target, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        ray.init(address=_target(address), include_dashboard=False, log_to_driver=False, configure_logging=False)
     except ConnectionError as e:
-        raise WorkbenchError(f"--ray {target}: {e}") from None
+        raise WorkbenchError(f"--ray {_target(address)}: {e}") from None
+    finally:                 # Ray's own SIGTERM handler exits at once: the verb's handling (Ctrl-C) stays
+        for s, h in handlers.items():
+            if h is not None:
+                signal.signal(s, h)
     return ray, True
 
 

@@ -63,8 +63,13 @@ def guard_streams() -> None:
             setattr(sys, name, open(fd, "w", closefd=False))
     if not isinstance(sys.stdout, NamedStream):
         sys.stdout = NamedStream(sys.stdout, "stdout")
-    if os.environ.get("RANK", "0") not in ("", "0"):     # under torchrun rank 0 prints what every rank would
+    if torchrun_rank():                  # under torchrun rank 0 prints what every rank would
         silence_stdout()
+
+
+def torchrun_rank() -> int:
+    """This process's global rank as torchrun set it in RANK (0 outside torchrun)."""
+    return int(os.environ.get("RANK", "0") or 0)
 
 
 def silence_stdout() -> None:
