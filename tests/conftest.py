@@ -1,5 +1,8 @@
 import os
 import shutil
+import signal
+import subprocess
+import time
 from pathlib import Path
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -65,3 +68,18 @@ def run_copy(trained_run, tmp_path) -> Path:
     out = tmp_path / "run"
     shutil.copytree(trained_run, out)
     return out
+
+
+def start_verb(cmd: list[str], env: dict | None = None) -> subprocess.Popen:
+    """A verb in a child process that receives Ctrl-C as a terminal would send it (a background
+    job inherits SIGINT ignored), its stderr captured."""
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+
+
+def wait_for(path: Path, seconds: float) -> bool:
+    """Whether `path` appeared within `seconds`."""
+    deadline = time.time() + seconds
+    while not path.exists() and time.time() < deadline:
+        time.sleep(0.2)
+    return path.exists()

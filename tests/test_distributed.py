@@ -7,11 +7,11 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import pytest
 import torch
+from conftest import start_verb, wait_for
 from test_policy import TINY
 from test_pretrain import TINY as TINY_PRETRAIN
 
@@ -101,15 +101,10 @@ def _rank_pid(parent: int, rank: int) -> int | None:
 
 def test_a_rank_that_dies_stops_the_job_and_leaves_the_last_checkpoint(tiny_dataset, tmp_path):
     out = tmp_path / "p"
-    job = subprocess.Popen([*TORCHRUN, "--nproc_per_node=2", "-m", "workbench", "train", "--data", str(tiny_dataset),
-                            "--obs", "vision", "--out", str(out), "--epochs", "50"], env=_env(),
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    job = start_verb([*TORCHRUN, "--nproc_per_node=2", "-m", "workbench", "train", "--data", str(tiny_dataset),
+                      "--obs", "vision", "--out", str(out), "--epochs", "50"], env=_env())
     try:
-        deadline = time.time() + 120
-        while not (out / "config.json").exists() and time.time() < deadline:
-            time.sleep(0.2)
-        assert (out / "config.json").exists(), "no checkpoint within 2 minutes"
+        assert wait_for(out / "config.json", 120), "no checkpoint within 2 minutes"
         pid = _rank_pid(job.pid, 1)
         assert pid is not None
         os.kill(pid, signal.SIGKILL)

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import start_verb, wait_for
 
 from workbench.experiment.evaluate import EvalConfig, evaluate
 from workbench.record.collect import CollectConfig, collect_scripted
@@ -100,17 +101,12 @@ def test_sigterm_during_eval_on_ray_is_an_interrupt_that_keeps_the_finished_roll
     """Ray's driver installs its own SIGTERM handler (it exits at once with a C++ trace); the
     verb's own handling (SIGTERM as Ctrl-C) must survive ray.init."""
     import signal
-    import time
     out = tmp_path / "rec"
-    job = subprocess.Popen([sys.executable, "-m", "workbench", "eval", "--policy", str(tiny_policy), "--task",
-                            "pick_cup", "--trials", "30", "--max-steps", "40", "--workers", "2", "--ray",
-                            "--record", str(out), "--out", str(tmp_path / "o")],
-                           stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                           preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    job = start_verb([sys.executable, "-m", "workbench", "eval", "--policy", str(tiny_policy), "--task", "pick_cup",
+                      "--trials", "30", "--max-steps", "40", "--workers", "2", "--ray", "--record", str(out),
+                      "--out", str(tmp_path / "o")])
     try:
-        deadline = time.time() + 90
-        while not (out / "episode_0000").exists() and time.time() < deadline:
-            time.sleep(0.2)
+        wait_for(out / "episode_0000", 90)
         job.send_signal(signal.SIGTERM)
         _, err = job.communicate(timeout=60)
     finally:
