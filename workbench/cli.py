@@ -8,12 +8,10 @@ import signal
 import sys
 from pathlib import Path
 
-from .utils.cliargs import (Parser, dataset_dir, exit_code, float_range, int_range, out_dir, out_file, run_of,
-                             seed_int)
+from .utils.cliargs import (MAX_WORKERS, Parser, add_ray_flag, add_rerun_flags, dataset_dir, exit_code, float_range,
+                             int_range, out_dir, out_file, run_of, seed_int)
 from .utils.errors import WorkbenchError
 from .utils.streams import guard_streams
-
-MAX_WORKERS = 64
 
 
 def _print_table(rows: list[dict]) -> None:
@@ -272,53 +270,10 @@ def _cmd_bench(args) -> int:
     return 0
 
 
-def _cmd_run(args) -> int:
-    from .experiment.config import RunConfig, RunInterrupted
-    from .experiment.report import summary_lines
-    from .experiment.run import run_experiment
-    from .utils.display import require_viewer
-
-    if args.rerun:
-        require_viewer()
-    cfg = RunConfig(task=args.task, out=args.out, preset=args.preset, conditions=args.conditions, seeds=args.seeds,
-                    trials=args.trials, validation_trials=args.validation_trials,
-                    probe_episodes=args.probe_episodes,
-                    image_weights=Path(args.image_weights) if args.image_weights else None, data=Path(args.data) if args.data else None, episodes=args.episodes,
-                    image_size=args.image_size, epochs=args.epochs, pretrain_epochs=args.pretrain_epochs,
-                    max_steps=args.max_steps, workers=args.workers, rerun=args.rerun, rerun_save=args.rerun_save)
-    try:
-        results = run_experiment(cfg)
-    except RunInterrupted as e:
-        print(f"workbench run: interrupted in {e.stage}; finished stages are kept in {args.out}: "
-              "run the same command again to resume", file=sys.stderr)
-        return 130
-    print("\n".join(summary_lines(results)))
-    print(f"wrote {args.out / 'results.json'}, {args.out / 'results.md'} and {args.out / 'plots'}/")
-    return 0
-
-
-def task_name(text: str) -> str:
-    """argparse type of --task: a task file's name, checked at parse time."""
-    from .tasks import check_task_name
-    try:
-        return check_task_name(text)
-    except WorkbenchError as e:
-        raise argparse.ArgumentTypeError(str(e)) from None
-
-
-def _add_rerun_flags(p: argparse.ArgumentParser) -> None:
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--rerun", action="store_true", help="stream to a Rerun viewer (spawned or connected)")
-    g.add_argument("--rerun-save", metavar="FILE.rrd", type=out_file, help="log to an .rrd file (works headless)")
-
-
-def _add_ray_flag(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--ray", nargs="?", const="", metavar="ADDRESS", help="the --workers are Ray actors (pip install "
-                   "-e '.[ray]'); ADDRESS as ray.init takes it: none (local or RAY_ADDRESS), auto, HOST:PORT")
-
-
 def build_parser() -> argparse.ArgumentParser:
+    from .experiment.command import add_run_parser
     from .sim.cameras import SIZE_RANGE
+    from .tasks import task_name
 
     parser = Parser(
         prog="workbench",
@@ -342,8 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=1,
                          help="scripted: parallel processes (default 1)")
     collect.add_argument("--keep-failures", action="store_true", help="scripted: also save failed episodes")
-    _add_ray_flag(collect)
-    _add_rerun_flags(collect)
+    add_ray_flag(collect)
+    add_rerun_flags(collect)
     replay = sub.add_parser("replay", help="replay a recorded episode into Rerun")
     replay.add_argument("dir", type=dataset_dir, help="dataset folder, folder of rosbag2 bags, or one bag")
     replay.add_argument("--episode", type=int_range(0), help="episode index (default: all)")
@@ -371,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--seed", type=seed_int, default=0)
     pre.add_argument("--epochs", type=int_range(1), help="override the preset's number of epochs")
     pre.add_argument("--image-weights", help="ImageNet ResNet-18 weights (torchvision names; .safetensors or .pt)")
-    _add_rerun_flags(pre)
+    add_rerun_flags(pre)
     tr = sub.add_parser("train", help="train a diffusion policy")
     tr.add_argument("--data", type=dataset_dir, required=True, help="dataset folder (demonstrations)")
     tr.add_argument("--out", type=out_dir, required=True, help="run folder to write (new or empty)")
@@ -388,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     tr.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                     help="auto: CUDA (bf16 autocast) when present, else CPU")
-    _add_rerun_flags(tr)
+    add_rerun_flags(tr)
     ev = sub.add_parser("eval", help="evaluate a policy by rollouts")
     ev.add_argument("--policy", type=run_of("train"), required=True, help="a `workbench train` run folder")
     ev.add_argument("--task", type=task_name, required=True, help="task name (the policy's own)")
@@ -399,7 +354,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--seed", type=seed_int, help="first trial seed (default: the start of --split's range)")
     ev.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=1,
                     help="parallel processes (results identical to serial)")
-    _add_ray_flag(ev)
+    add_ray_flag(ev)
     ev.add_argument("--record", type=out_dir, help="write each rollout as an episode bag into this dataset folder")
     ev.add_argument("--out", type=out_dir, help="folder for eval.json (default: the policy's run folder)")
     ev.add_argument("--action-steps", type=int_range(1), help="actions executed per prediction (default: the run's, 8)")
@@ -409,44 +364,13 @@ def build_parser() -> argparse.ArgumentParser:
                     help="exit 1 (after writing eval.json) when the success rate is below R, 0..1: a CI gate")
     ev.add_argument("--junit", type=out_file, metavar="FILE.xml",
                     help="also write JUnit XML, one test case per trial (failed rollouts as failures)")
-    _add_rerun_flags(ev)
+    add_rerun_flags(ev)
     ana = sub.add_parser("analyze", help="representation probes: time to contact, retrieval, holdout")
     ana.add_argument("--encoders", type=run_of("pretrain"), required=True, help="a `workbench pretrain` run folder")
     ana.add_argument("--data", type=dataset_dir, required=True, help="demonstration dataset folder")
     ana.add_argument("--holdout", type=dataset_dir, help="recordings of policy execution, probed without refitting")
     ana.add_argument("--out", type=out_file, required=True, help="JSON file to write")
-    from .experiment.config import ORDER, PROBE_EPISODES, TRIALS, parse_conditions
-    run = sub.add_parser("run", help="collect, pretrain, train and evaluate every condition for a task; the "
-                                     "paper's tables (resumable)")
-    run.add_argument("--task", type=task_name, required=True, help="task name (see `workbench tasks`)")
-    run.add_argument("--out", type=out_dir, required=True,
-                     help="the run's folder (created; the same command on it again resumes it)")
-    run.add_argument("--preset", choices=["quick", "paper"], default="quick")
-    run.add_argument("--conditions", type=parse_conditions, default=("propra",), metavar="C[,C...]",
-                     help=f"comma-separated, of: {', '.join(ORDER)} (default propra)")
-    run.add_argument("--seeds", type=int_range(1), default=1,
-                     help="seeds 0..N-1, each pretraining and policy (default 1; the paper: 3)")
-    run.add_argument("--trials", type=int_range(1), default=TRIALS,
-                     help=f"rollouts per policy on the test range, seeds 2000.. (default {TRIALS}: resolves a "
-                          "20-point paired difference with 80 %% power)")
-    run.add_argument("--validation-trials", type=int_range(0), default=0,
-                     help="also this many rollouts per policy on the validation range, seeds 1000.. (default 0)")
-    run.add_argument("--probe-episodes", type=int_range(2), default=PROBE_EPISODES,
-                     help=f"held-out demonstrations (seeds 3000..) the probes are fitted and scored on "
-                          f"(default {PROBE_EPISODES})")
-    run.add_argument("--image-weights",
-                     help="ImageNet ResNet-18 weights for the image-anchor conditions (default: random init)")
-    run.add_argument("--data", type=dataset_dir,
-                     help="a dataset of --task to use (default: collect --episodes scripted ones into OUT/data)")
-    run.add_argument("--episodes", type=int_range(1), help="demonstrations to collect (default 50)")
-    run.add_argument("--image-size", type=int_range(*SIZE_RANGE),
-                     help="camera resolution of the collected data (default 96 with --preset quick, 224 with paper)")
-    run.add_argument("--epochs", type=int_range(1), help="policy epochs (default: the preset's)")
-    run.add_argument("--pretrain-epochs", type=int_range(1), help="pretraining epochs (default: the preset's)")
-    run.add_argument("--max-steps", type=int_range(1), help="cap each rollout at this many control steps")
-    run.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=2,
-                     help="processes for collection and rollouts (default 2)")
-    _add_rerun_flags(run)
+    add_run_parser(sub)
     bench = sub.add_parser("bench", help="speed benchmarks")
     bench.add_argument("what", choices=["sim", "experts", "pretrain", "policy", "teleop", "all"],
                        help="sim: control steps/s; experts: scripted-expert success and episode statistics; "
@@ -480,9 +404,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
         verb = args.verb
+        from .experiment.command import cmd_run
         commands = {"tasks": _cmd_tasks, "collect": _cmd_collect, "replay": _cmd_replay, "info": _cmd_info,
                     "export": _cmd_export, "pretrain": _cmd_pretrain, "train": _cmd_train, "eval": _cmd_eval,
-                    "analyze": _cmd_analyze, "run": _cmd_run, "bench": _cmd_bench}
+                    "analyze": _cmd_analyze, "run": cmd_run, "bench": _cmd_bench}
         rc = commands[verb](args)
         sys.stdout.flush()                 # a full stdout is reported here, not by the interpreter at exit
         return rc

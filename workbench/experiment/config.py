@@ -47,12 +47,14 @@ CONDITIONS = {
 
 
 def parse_conditions(text: str) -> tuple[str, ...]:
-    """argparse type of --conditions: a comma-separated list of known conditions."""
+    """argparse type of --conditions: a comma-separated list of known conditions, or "all"."""
+    if text.strip() == "all":
+        return ORDER
     names = [n.strip() for n in text.split(",") if n.strip()]
     unknown = [n for n in names if n not in CONDITIONS]
     if unknown or not names:
         what = f"unknown condition {unknown[0]!r}" if unknown else "no condition given"
-        raise argparse.ArgumentTypeError(f"{what}; expected a comma-separated list of: {', '.join(ORDER)}")
+        raise argparse.ArgumentTypeError(f"{what}; expected all or a comma-separated list of: {', '.join(ORDER)}")
     return tuple(dict.fromkeys(names))
 
 
@@ -77,6 +79,7 @@ class RunConfig:
     rerun: bool = False
     rerun_save: Path | None = None
     progress: bool = True
+    ray: str | None = None                  # the stages are Ray tasks (`raystages`); "" Ray's default address
 
     def __post_init__(self):
         self.out = Path(self.out)
@@ -90,6 +93,9 @@ class RunConfig:
             flag = "--episodes" if self.episodes is not None else "--image-size"
             raise WorkbenchError(f"{flag} applies when `workbench run` collects the demonstrations; "
                                  f"--data {self.data} is used as it is")
+        if self.ray is not None and (self.rerun or self.rerun_save):
+            raise WorkbenchError("--ray and --rerun/--rerun-save exclude each other: the stages run in Ray's "
+                                 "workers, which log nowhere")
 
     def label(self, condition: str) -> str:
         """The table row's name; an image anchor's says how its ResNet-18 started."""

@@ -95,6 +95,10 @@ class RunPlan:
         self.notes: list[str] = []
         self.stages = self._plan()
 
+    def __getstate__(self) -> dict:
+        """What a Ray stage task receives: the plan without its folder's lock (the driver's)."""
+        return {k: v for k, v in self.__dict__.items() if k != "run"}
+
     # --- checks: all before anything is created ---
 
     def _check_out(self) -> None:

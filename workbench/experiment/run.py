@@ -1,5 +1,6 @@
 """Running a `workbench run`: plan it, do each stage that is not done (timed into stages.json,
-one progress bar for the plan), write the results; Ctrl-C stops it with the finished stages kept."""
+one progress bar for the plan), write the results; Ctrl-C stops it with the finished stages kept.
+With `--ray` the stages are Ray tasks instead (`raystages`), the rest the same."""
 
 from __future__ import annotations
 
@@ -21,6 +22,9 @@ def run_experiment(cfg: RunConfig) -> dict:
     naming the stage (finished stages are kept; the same call resumes)."""
     from tqdm import tqdm
 
+    if cfg.ray is not None:
+        from .raystages import run_on_ray
+        return run_on_ray([cfg])[0]
     plan = RunPlan(cfg)
     stages, out = plan.stages, cfg.out
     start = time.perf_counter()
@@ -76,20 +80,20 @@ def read_stages(path: Path) -> dict:
     return data
 
 
+def book(out: Path, timings: dict, stage: Stage, seconds: float, complete: bool) -> None:
+    """Add a stage's seconds to stages.json (a resumed stage's earlier attempts included)."""
+    earlier = timings.get(stage.name, {}).get("seconds", 0) if stage.status == "resume" else 0
+    stage.seconds = seconds
+    timings[stage.name] = {"seconds": round(earlier + seconds, 1), "complete": complete}
+    atomic_write_json(out / "stages.json", timings)
+
+
 def _timed(plan: RunPlan, stage: Stage, timings: dict, out: Path) -> None:
-    """Execute one stage and add its seconds to stages.json (a resumed stage's earlier attempts
-    included), also when it is interrupted."""
-    entry = timings.get(stage.name, {}) if stage.status == "resume" else {}
+    """Execute one stage and book its seconds, also when it is interrupted."""
     t0 = time.perf_counter()
-
-    def book(complete: bool) -> None:
-        stage.seconds = time.perf_counter() - t0
-        timings[stage.name] = {"seconds": round(entry.get("seconds", 0) + stage.seconds, 1), "complete": complete}
-        atomic_write_json(out / "stages.json", timings)
-
     try:
         execute(plan, stage)
     except KeyboardInterrupt:
-        book(complete=False)
+        book(out, timings, stage, time.perf_counter() - t0, complete=False)
         raise RunInterrupted(stage.name) from None
-    book(complete=True)
+    book(out, timings, stage, time.perf_counter() - t0, complete=True)

@@ -25,10 +25,11 @@ def _collect(plan: RunPlan, stage: Stage) -> None:
     from ..tasks.seeds import SPLITS
     if stage.subject == "probe":          # held-out demonstrations: the probe range, never trained on
         cfg = CollectConfig(task=plan.cfg.task, out=plan.layout.probe_data, episodes=plan.cfg.probe_episodes,
-                            seed=SPLITS["probe"].start, image_size=plan.image_size, workers=plan.cfg.workers)
+                            seed=SPLITS["probe"].start, image_size=plan.image_size, workers=plan.cfg.workers,
+                            ray=plan.cfg.ray)
     else:
         cfg = CollectConfig(task=plan.cfg.task, out=plan.layout.data, episodes=plan.episodes,
-                            image_size=plan.image_size, workers=plan.cfg.workers)
+                            image_size=plan.image_size, workers=plan.cfg.workers, ray=plan.cfg.ray)
     collect_scripted(cfg)
 
 
@@ -67,7 +68,8 @@ def _eval(plan: RunPlan, stage: Stage) -> None:
         if rollouts.exists():
             shutil.rmtree(rollouts)
     evaluate(EvalConfig(policy=policy, task=plan.cfg.task, trials=trials, split="validation" if validation else "test",
-                        workers=plan.cfg.workers, record=rollouts, out=out, max_steps=plan.cfg.max_steps),
+                        workers=plan.cfg.workers, record=rollouts, out=out, max_steps=plan.cfg.max_steps,
+                        ray=plan.cfg.ray),
              progress=plan.cfg.progress)
 
 

@@ -4,6 +4,7 @@ import `devices` (their scripted experts), `sim` and `utils`.
 
 from __future__ import annotations
 
+import argparse
 from pathlib import Path
 
 from ..utils.config import load_toml
@@ -45,4 +46,23 @@ def load_task(name: str, tasks_dir: Path = TASKS_DIR) -> Task:
     return load_task_file(tasks_dir / f"{check_task_name(name, tasks_dir)}.toml")
 
 
-__all__ = ["KINDS", "Task", "check_task_name", "load_task", "load_task_file", "task_names"]
+def task_name(text: str) -> str:
+    """argparse type of --task: a task file's name, checked at parse time."""
+    try:
+        return check_task_name(text)
+    except WorkbenchError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def task_list(text: str) -> list[str]:
+    """argparse type of --tasks: "all" (every task file) or a comma-separated list of names."""
+    if text.strip() == "all":
+        return task_names()
+    names = list(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
+    if not names:
+        raise argparse.ArgumentTypeError(f"no task given; expected all or a comma-separated list of: "
+                                         f"{', '.join(task_names())}")
+    return [task_name(n) for n in names]
+
+
+__all__ = ["KINDS", "Task", "check_task_name", "load_task", "load_task_file", "task_list", "task_name", "task_names"]

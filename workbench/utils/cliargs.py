@@ -27,6 +27,7 @@ from .runs import require_run
 from .streams import silence_stdout, torchrun_rank
 
 SEED_MAX = 2**31 - 1      # what numpy, torch and pybullet all accept as a seed
+MAX_WORKERS = 64          # --workers' upper bound
 
 
 class Parser(argparse.ArgumentParser):
@@ -158,6 +159,17 @@ def out_file(text: str) -> Path:
         raise argparse.ArgumentTypeError(f"{path} is not writable")
     _check_creatable(path)
     return path
+
+
+def add_rerun_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--rerun", action="store_true", help="stream to a Rerun viewer (spawned or connected)")
+    g.add_argument("--rerun-save", metavar="FILE.rrd", type=out_file, help="log to an .rrd file (works headless)")
+
+
+def add_ray_flag(p: argparse.ArgumentParser, what: str = "the --workers are Ray actors") -> None:
+    p.add_argument("--ray", nargs="?", const="", metavar="ADDRESS", help=f"{what} (pip install -e '.[ray]'); "
+                   "ADDRESS as ray.init takes it: none (local or RAY_ADDRESS), auto, HOST:PORT")
 
 
 def os_error_line(e: OSError) -> str:
