@@ -133,6 +133,16 @@ def test_argparse_errors_are_one_line_for_every_parser(tmp_path):
                      None, "pretrain", "invalid choice: 'clip'")
 
 
+def test_device_cuda_without_a_cuda_device_is_one_line_before_anything_is_created(tiny_dataset, tmp_path):
+    import torch
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is present")
+    for verb, extra in (("pretrain", ["--method", "propra"]), ("train", ["--no-encoders"])):
+        proc = workbench(verb, "--data", tiny_dataset, *extra, "--out", tmp_path / verb, "--device", "cuda")
+        assert_one_error(proc, None, verb, "--device cuda: no CUDA device is available")
+        assert not (tmp_path / verb).exists()
+
+
 # --- 2. operating-system errors: one line naming the path and the OS's reason --------------------
 
 def test_out_under_a_regular_file_is_named(tmp_path, tiny_dataset):

@@ -148,7 +148,7 @@ def _cmd_pretrain(args) -> int:
     overrides = {"epochs": args.epochs} if args.epochs is not None else {}
     s = pretrain(Path(args.data), args.method, args.out, preset=args.preset, seed=args.seed,
                  image_weights=Path(args.image_weights) if args.image_weights else None, rerun=args.rerun,
-                 rerun_save=args.rerun_save, overrides=overrides, overwrite=args.overwrite)
+                 rerun_save=args.rerun_save, overrides=overrides, overwrite=args.overwrite, device=args.device)
     if s["method"] == "none":
         print(f"{s['out']}: untrained encoders saved (method none)")
     elif not s["checkpoint"]:
@@ -325,6 +325,8 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--preset", choices=["quick", "paper"], default="quick")
     pre.add_argument("--seed", type=seed_int, default=0)
     pre.add_argument("--epochs", type=int_range(1), help="override the preset's number of epochs")
+    pre.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
+                     help="auto: CUDA (bf16 autocast) when present, else CPU")
     pre.add_argument("--image-weights", help="ImageNet ResNet-18 weights (torchvision names; .safetensors or .pt)")
     add_rerun_flags(pre)
     tr = sub.add_parser("train", help="train a diffusion policy")

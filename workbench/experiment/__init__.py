@@ -1,4 +1,5 @@
-"""The experiment: `workbench run`'s stages (planned, run, resumed), its results (tables, plots,
-the paper's reference numbers), its Rerun recording, rollout evaluation and the benchmarks.
+"""The experiment: `workbench run` (its verb, its stages planned, run and resumed, locally or as Ray
+tasks, for one task or the grid across tasks), its results (tables, plots, the paper's reference
+numbers), its Rerun recording, rollout evaluation and the benchmarks.
 Imports `record` and the wings below it, never `teleop`.
 """

@@ -137,6 +137,7 @@ def _pretrain_throughput(args: tuple[str, str, int, int]) -> dict:
     import torch
 
     from ..learn.contrastive import BatchSampler, Objective, propra_weights
+    from ..learn.distributed import autocast_for
     from ..learn.pretrain import PRESETS, Batcher, build_models, train_step
     from ..learn.samples import Normalizer, Samples
 
@@ -156,9 +157,10 @@ def _pretrain_throughput(args: tuple[str, str, int, int]) -> dict:
                       rng.normal(size=(n, 78)).astype(np.float32), [f"e{k}" for k in range(n_ep)], images,
                       {"tactile": np.full((n, 3), 300.0, np.float32), "proximity": np.full((n, 6), 200.0, np.float32)})
     norm = Normalizer.fit(samples, np.arange(n))
-    batcher = Batcher(samples, norm, method, cfg.cameras)
-    models = build_models(cfg, method, 78, seed)
-    obj = Objective(cfg.temperature, 1.0 if method == "image-pair" else 0.0)
+    dev = present_device()
+    batcher = Batcher(samples, norm, method, cfg.cameras, dev)
+    models = {name: m.to(dev) for name, m in build_models(cfg, method, 78, seed).items()}
+    obj = Objective(cfg.temperature, 1.0 if method == "image-pair" else 0.0).to(dev)
     opt = torch.optim.AdamW([p for m in models.values() for p in m.parameters()] + list(obj.parameters()), lr=cfg.lr)
     weights = propra_weights(samples.sensors["tactile"][:, -1], samples.resting["tactile"],
                              samples.sensors["proximity"][:, -1], episode) if method == "propra" else None
@@ -168,13 +170,13 @@ def _pretrain_throughput(args: tuple[str, str, int, int]) -> dict:
         t0 = time.perf_counter()
         batch = batcher(sampler.sample())
         t1 = time.perf_counter()
-        train_step(models, obj, opt, batch)
+        train_step(models, obj, opt, batch, autocast=autocast_for(dev))     # returns a float: waits for the device
         t2 = time.perf_counter()
         if k:                                     # the first step warms up allocators
             load += t1 - t0
             total += t2 - t0
     params = sum(p.numel() for m in models.values() for p in m.parameters())
-    return {"preset": preset, "method": method, "batch": sampler.batch, "parameters": params,
+    return {"preset": preset, "method": method, "device": dev.type, "batch": sampler.batch, "parameters": params,
             "samples_per_s": round(steps * sampler.batch / total, 1), "load_share": round(load / total, 4),
             "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
             "config": {k: v for k, v in dataclasses.asdict(cfg).items() if k in ("d_model", "layers", "ff", "image_size")}}
@@ -232,13 +234,14 @@ def _policy_figures(args: tuple[str, int, int]) -> list[dict]:
             times.append(time.perf_counter() - start)
     torch.set_num_threads(threads)
     elapsed, steps = _train_figures(model, train_steps, sensors.history)
+    on = "CUDA, bf16 autocast" if present_device().type == "cuda" else f"{threads} threads"
     ms = np.array(times) * 1000
     return [{"name": f"policy {preset} predict (1 core, {cfg.inference_steps} DDIM steps)",
              "median_ms": round(float(np.median(ms)), 1), "p95_ms": round(float(np.percentile(ms, 95)), 1),
              "parameters": params},
-            {"name": f"policy {preset} train ({threads} threads, batch {cfg.batch})",
+            {"name": f"policy {preset} train ({on}, batch {cfg.batch})",
              "steps_per_s": round(steps / elapsed, 2), "samples_per_s": round(steps * cfg.batch / elapsed, 1),
-             "parameters": params}]
+             "parameters": params, "device": present_device().type}]
 
 
 def _train_figures(model, steps: int, history: int) -> tuple[float, int]:
@@ -246,7 +249,8 @@ def _train_figures(model, steps: int, history: int) -> tuple[float, int]:
     random shift, loss, backward, AdamW, LR schedule, EMA) on synthetic data, after one warm-up."""
     import torch
 
-    from ..learn.steps import autocast_for, optimiser, train_step
+    from ..learn.distributed import autocast_for
+    from ..learn.steps import optimiser, train_step
     from ..learn.train import PolicyData
 
     cfg, shapes = model.cfg, model.shapes
@@ -259,17 +263,23 @@ def _train_figures(model, steps: int, history: int) -> tuple[float, int]:
                       action=rng.standard_normal((n, shapes.action_dim), dtype=np.float32),
                       chunks=np.minimum(np.arange(n)[:, None] + np.arange(cfg.horizon), n - 1),
                       episode=np.zeros(n, int))
-    model.train()
-    dev, gen = torch.device("cpu"), torch.Generator().manual_seed(0)
+    dev, gen = present_device(), torch.Generator().manual_seed(0)
+    model.to(dev).train()
     opt, sched, ema = optimiser(model, steps + 1)
     autocast, elapsed = autocast_for(dev), 0.0
     for k in range(steps + 1):
         idx = rng.choice(n, cfg.batch, replace=False)
         start = time.perf_counter()
-        float(train_step(model, opt, sched, ema, data, idx, gen, dev, autocast))
+        float(train_step(model, opt, sched, ema, data, idx, gen, dev, autocast))    # float(): waits for the device
         if k:
             elapsed += time.perf_counter() - start
     return elapsed, steps
+
+
+def present_device():
+    """What `train` and `pretrain` choose by default (--device auto): CUDA when present, else CPU."""
+    import torch
+    return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
 def bench_policy(predictions: int = 30, train_steps: int = 10, presets: tuple[str, ...] = ("quick", "paper")) -> list[dict]:

@@ -80,10 +80,11 @@ def cmd_run(args) -> int:
               "run the same command again to resume", file=sys.stderr)
         return 130
     if args.tasks:
-        from .grid_results import grid_markdown
-        table = grid_markdown(g).split("## Table II", 1)[1].split("\n## ", 1)[0]
-        print(f"workbench run {', '.join(args.tasks)} ({cfg.preset}): {g['wall_s']:.0f} s; success in %, mean ± SD "
-              f"over seeds (paper){table}".rstrip())
+        from .grid_results import success_table
+        m, sec = divmod(int(round(g["wall_s"])), 60)
+        print(f"workbench run {', '.join(args.tasks)} ({cfg.preset}) in {m} min {sec} s; success in %, mean ± SD "
+              "over seeds (the paper's real robot):")
+        print("\n".join(success_table(g)))
     else:
         print("\n".join(summary_lines(results)))
     print(f"wrote {args.out / 'results.json'}, {args.out / 'results.md'} and {args.out / 'plots'}/")

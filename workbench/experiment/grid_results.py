@@ -85,6 +85,17 @@ def _cell(ours: dict | None, paper, digits: int = 1) -> str:
     return text + (f" ({_paper_pm(paper, digits)})" if paper is not None else "")
 
 
+def success_table(g: dict) -> list[str]:
+    """Table II's lines: every condition on every task and the average (the summary prints it too)."""
+    tasks, s = g["tasks"], g["success_pct"]
+    names = [g["paper"]["tasks"].get(t) or t for t in tasks]
+    lines = ["| | " + " | ".join(names) + " | average |", "|---|" + "---:|" * (len(tasks) + 1)]
+    for st in s.values():
+        lines.append(f"| {st['label']} | " + " | ".join(_cell(st["tasks"][t], st["tasks"][t]["paper"]) for t in tasks)
+                     + f" | {_cell(st['average'], st['paper_average'])} |")
+    return lines
+
+
 def grid_markdown(g: dict) -> str:
     tasks, s = g["tasks"], g["success_pct"]
     names = [g["paper"]["tasks"].get(t) or t for t in tasks]
@@ -114,11 +125,7 @@ def grid_markdown(g: dict) -> str:
     else:
         lines += ["Not run: it needs the conditions `vision` and `none`.", ""]
 
-    lines += ["## Table II: success by condition, in %", "", head, rule]
-    for c, st in s.items():
-        lines.append(f"| {st['label']} | " + " | ".join(_cell(st["tasks"][t], st["tasks"][t]["paper"]) for t in tasks)
-                     + f" | {_cell(st['average'], st['paper_average'])} |")
-    lines.append("")
+    lines += ["## Table II: success by condition, in %", ""] + success_table(g) + [""]
 
     lines += ["## Table III: time to contact before contact, R² from the frozen proximity embedding", ""]
     if g["ttc_r2"]:

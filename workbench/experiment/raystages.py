@@ -22,6 +22,7 @@ import copy
 import dataclasses
 import socket
 import time
+from pathlib import Path
 
 from ..utils.errors import WorkbenchError, one_line
 from ..utils.raypool import connect
@@ -70,6 +71,10 @@ def run_on_ray(cfgs: list[RunConfig]) -> list[dict]:
     cfgs[0].ray; returns each run's results.json content, in order."""
     from tqdm import tqdm
 
+    def absolute(p):              # a Ray worker's working folder is not the driver's
+        return None if p is None else Path(p).resolve()
+    cfgs = [dataclasses.replace(c, out=absolute(c.out), data=absolute(c.data), image_weights=absolute(c.image_weights))
+            for c in cfgs]
     plans = [RunPlan(cfg) for cfg in cfgs]            # every check before anything is created
     ray, started = connect(cfgs[0].ray or None)
     several = len(plans) > 1

@@ -142,6 +142,11 @@ def launched() -> Ranks:
     return ranks
 
 
+def autocast_for(dev: torch.device):
+    """bf16 on CUDA. Not on CPU: measured slower here on AMX-capable Xeons at the quick sizes."""
+    return torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
+
+
 def wrap(module: torch.nn.Module, ranks: Ranks) -> torch.nn.Module:
     """`module` under DistributedDataParallel when there are several ranks; itself otherwise."""
     if not ranks.distributed:

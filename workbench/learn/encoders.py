@@ -218,5 +218,5 @@ class ImageEncoder(nn.Module):
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         x = images.permute(0, 3, 1, 2).float() / 255.0
-        x = (x - IMAGENET_MEAN) / IMAGENET_STD
+        x = (x - IMAGENET_MEAN.to(x.device)) / IMAGENET_STD.to(x.device)
         return self.project(self.backbone(x))

@@ -12,6 +12,7 @@ curve.json and curve.png; optionally a Rerun recording of losses and embeddings.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import time
 from dataclasses import dataclass
@@ -27,7 +28,7 @@ from ..utils.errors import WorkbenchError
 from ..utils.fsio import atomic_save_safetensors, atomic_savefig, atomic_write_json, read_json, read_safetensors
 from ..utils.runs import RunFolder, require_run
 from .contrastive import BatchSampler, Objective, propra_weights
-from .distributed import Ranks, gather, launched, peers_watched, wrap
+from .distributed import Ranks, autocast_for, gather, launched, peers_watched, wrap
 from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig, read_resnet18_weights
 from .samples import MODALITIES, Normalizer, Samples, build_samples, sensor_histories, split_episodes
 
@@ -91,25 +92,28 @@ def build_models(cfg: PretrainConfig, method: str, anchor_dim: int, seed: int) -
 
 
 def _state_dict(models: dict, objective: Objective) -> dict[str, torch.Tensor]:
-    out = {f"{name}.{k}": v.detach().clone().contiguous() for name, m in models.items() for k, v in m.state_dict().items()}
-    out["objective.log_tau"] = objective.log_tau.detach().clone().reshape(1)
+    out = {f"{name}.{k}": v.detach().cpu().clone().contiguous() for name, m in models.items()
+           for k, v in m.state_dict().items()}
+    out["objective.log_tau"] = objective.log_tau.detach().cpu().clone().reshape(1)
     return out
 
 
 class Batcher:
-    """Turns sample indices into model inputs (normalised arrays as tensors)."""
+    """Turns sample indices into model inputs (normalised arrays as tensors on `device`)."""
 
-    def __init__(self, samples: Samples, norm: Normalizer, method: str, cameras: tuple[str, ...]):
-        self.samples, self.method, self.cameras = samples, method, cameras
+    def __init__(self, samples: Samples, norm: Normalizer, method: str, cameras: tuple[str, ...],
+                 device: torch.device = torch.device("cpu")):
+        self.samples, self.method, self.cameras, self.device = samples, method, cameras, device
         self.sensors = {m: norm(m, samples.sensors[m]) for m in MODALITIES}
         self.anchor = norm("anchor", samples.anchor)
 
     def __call__(self, idx: np.ndarray) -> dict:
-        batch = {m: torch.from_numpy(self.sensors[m][idx]) for m in MODALITIES}
+        put = lambda a: torch.from_numpy(a).to(self.device, non_blocking=True)   # noqa: E731 - on CPU: itself
+        batch = {m: put(self.sensors[m][idx]) for m in MODALITIES}
         if self.method == "propra":
-            batch["anchor"] = torch.from_numpy(self.anchor[idx])
+            batch["anchor"] = put(self.anchor[idx])
         elif self.method in IMAGE_METHODS:
-            batch["images"] = {c: torch.from_numpy(v) for c, v in self.samples.gather_images(idx, self.cameras).items()}
+            batch["images"] = {c: put(v) for c, v in self.samples.gather_images(idx, self.cameras).items()}
         return batch
 
 
@@ -138,10 +142,11 @@ class ContrastiveLoss(torch.nn.Module):
 
 
 def train_step(models: dict, objective: Objective, opt: torch.optim.Optimizer, batch: dict,
-               loss_fn: ContrastiveLoss | None = None) -> float:
+               loss_fn: ContrastiveLoss | None = None, autocast=None) -> float:
     """One optimiser step on one batch (under torchrun: this rank's rows, `loss_fn` the
-    DDP-wrapped loss); returns the loss."""
-    loss = loss_fn(batch) if loss_fn is not None else objective(*embed(models, batch))[0]
+    DDP-wrapped loss), under `autocast` (bf16 on CUDA); returns the loss."""
+    with autocast if autocast is not None else contextlib.nullcontext():
+        loss = loss_fn(batch) if loss_fn is not None else objective(*embed(models, batch))[0]
     opt.zero_grad(set_to_none=True)
     loss.backward()
     opt.step()
@@ -150,8 +155,10 @@ def train_step(models: dict, objective: Objective, opt: torch.optim.Optimizer, b
 
 def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: int = 0,
              image_weights: Path | None = None, rerun: bool = False, rerun_save: Path | None = None,
-             progress: bool = True, overrides: dict | None = None, overwrite: bool = False) -> dict:
-    """Pretrain into the run folder `out` (refused if it holds another run, unless `overwrite`).
+             progress: bool = True, overrides: dict | None = None, overwrite: bool = False,
+             device: str | None = None) -> dict:
+    """Pretrain into the run folder `out` (refused if it holds another run, unless `overwrite`),
+    on `device` (auto: CUDA with bf16 autocast when present, else CPU).
     Ctrl-C during training keeps the best checkpoint so far and returns with `interrupted` set
     (`checkpoint` says whether one was reached); the folder's run.json records which."""
     if method not in METHODS:
@@ -169,6 +176,8 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
     image_state = read_resnet18_weights(image_weights) if image_weights is not None else None
     out = Path(out)
     ranks = launched()                  # torchrun's processes, or this one alone
+    dev = ranks.device(device)
+    autocast = autocast_for(dev)
     run = RunFolder(out, "pretrain", overwrite=overwrite,       # refused now, before any work
                     info={"distributed": ranks.describe()})
     ds = load_dataset(data, images=uses_images, image_size=cfg.image_size if uses_images else None,
@@ -186,15 +195,17 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
     norm = Normalizer.fit(samples, train)
     if method != "none":                 # the batch BatchSampler will draw
         ranks.check_batch(min(cfg.batch, len(train)), f"pretrain --preset {preset}")
-    batcher = Batcher(samples, norm, method, cfg.cameras)
+    batcher = Batcher(samples, norm, method, cfg.cameras, dev)
     models = build_models(cfg, method, samples.anchor.shape[1], seed)
-    objective = Objective(cfg.temperature, pair_weight=1.0 if method == "image-pair" else 0.0)
+    objective = Objective(cfg.temperature, pair_weight=1.0 if method == "image-pair" else 0.0).to(dev)
     image_init = "none"
     if uses_images:
         image_init = "random initialisation (no --image-weights given)"
         if image_weights is not None:
             n = models["image"].backbone.load_pretrained(image_state, str(image_weights))
             image_init = f"ImageNet weights from {image_weights} ({n} tensors)"
+    for m in models.values():
+        m.to(dev)
     meta = {
         "method": method, "preset": preset, "seed": seed, "software": f"workbench {__version__}",
         # The data's identity is its resolved path (not the path as typed) and its task.
@@ -202,7 +213,7 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
         "config": dataclasses.asdict(cfg), "anchor_dim": int(samples.anchor.shape[1]), "channels": CHANNELS,
         "train_episodes": [samples.names[i] for i in train_eps], "val_episodes": [samples.names[i] for i in val_eps],
         "samples": {"train": int(len(train)), "val": int(len(val))}, "image_encoder": image_init,
-        "distributed": ranks.describe(),
+        "distributed": ranks.describe(), "device": dev.type,
     }
 
     def save_checkpoint(extra: dict) -> None:
@@ -218,7 +229,7 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
     def validate() -> float:
         for m in models.values():
             m.eval()
-        with torch.no_grad():
+        with torch.no_grad(), autocast:
             losses = [float(objective(*embed(models, batcher(idx)))[0]) for idx in val_batches]
         for m in models.values():
             m.train()
@@ -267,7 +278,7 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
                         t0 = time.perf_counter()
                         batch = batcher(train[idx[rows]])
                         t1 = time.perf_counter()
-                        losses.append(train_step(models, objective, opt, batch, loss_fn))
+                        losses.append(train_step(models, objective, opt, batch, loss_fn, autocast))
                         t2 = time.perf_counter()
                         load_s += t1 - t0
                         step_s += t2 - t0

@@ -39,11 +39,6 @@ def optimiser(model: DiffusionPolicy, total_steps: int):
     return opt, sched, EMA(model, cfg.ema_power, cfg.ema_max)
 
 
-def autocast_for(dev: torch.device):
-    """bf16 on CUDA. Not on CPU: measured slower here on AMX-capable Xeons at the quick sizes."""
-    return torch.autocast("cuda", dtype=torch.bfloat16) if dev.type == "cuda" else torch.autocast("cpu", enabled=False)
-
-
 class PolicyLoss(torch.nn.Module):
     """The policy's training loss as a module's forward, which DistributedDataParallel wraps."""
 

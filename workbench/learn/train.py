@@ -44,14 +44,14 @@ from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write,
                           read_json, read_safetensors)
 from ..utils.memory import peak_rss_mib
 from ..utils.runs import RunFolder, require_run
-from .distributed import Ranks, launched, peers_watched, wrap
+from .distributed import Ranks, autocast_for, launched, peers_watched, wrap
 from .encoders import SensorEncoderConfig
 from .policy import (EMA, PRESETS, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,
                      random_shift)
 from .pretrain import CHANNELS, build_models, dataset_task, load_encoders
 from .pretrain import PRESETS as PRETRAIN_PRESETS
 from .samples import MODALITIES, sensor_histories
-from .steps import PolicyLoss, autocast_for, epoch_streams, optimiser, train_epoch
+from .steps import PolicyLoss, epoch_streams, optimiser, train_epoch
 
 RAW, EMA_WEIGHTS, STATE, CONFIG = "policy.safetensors", "policy_ema.safetensors", "train_state.pt", "config.json"
 # config.json's fields that readers use (eval, --resume, `workbench run`), with their kinds.

@@ -46,7 +46,14 @@ class NamedStream(io.TextIOBase):
         return self._stream.fileno()
 
     def isatty(self) -> bool:
-        return self._stream.isatty()
+        try:
+            return self._stream.isatty()
+        except ValueError:                   # closed under it (a replaced stream: pytest's capture)
+            return False
+
+    @property
+    def closed(self) -> bool:
+        return self._stream.closed
 
     def __getattr__(self, name):             # encoding, buffer, ... as the stream's own
         return getattr(self._stream, name)
