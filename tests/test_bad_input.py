@@ -104,7 +104,7 @@ def snapshot(folder: Path) -> dict[str, bytes]:
     (["export", "DATA", "--format", "hdf5"], "--format", "invalid choice: 'hdf5'"),
     (["run", "--task", "pick_cup", "--seeds", "0"], "--seeds", "integer >= 1, got '0'"),
     (["run", "--task", "pick_cup", "--conditions", "propra,clip"], "--conditions",
-     "unknown condition 'clip'; expected a comma-separated list of: vision, none, image, image-pair, propra"),
+     "unknown condition 'clip'; expected all or a comma-separated list of: vision, none, image, image-pair, propra"),
 ])
 def test_numeric_flags_are_checked_before_anything_is_created(tiny_dataset, tmp_path, args, flag, expected):
     args = [str(tiny_dataset) if a == "DATA" else a for a in args]

@@ -7,6 +7,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import time
 from pathlib import Path
 
 import pytest
@@ -120,3 +121,24 @@ def test_a_rank_that_dies_stops_the_job_and_leaves_the_last_checkpoint(tiny_data
     assert len(ours) == 1 and "checkpoint" in ours[0], err
     s = train(tiny_dataset, out, None, obs="vision", epochs=done + 1, resume=True, progress=False)
     assert s["epochs"] == done + 1
+
+
+def test_interrupts_are_held_while_what_is_kept_is_recorded():
+    """torchrun's SIGTERM to the surviving ranks, or a second Ctrl-C, after a first interrupt."""
+    from workbench.learn.distributed import hold_interrupts
+
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    before = signal.signal(signal.SIGTERM, handler)
+    try:
+        release = hold_interrupts()
+        os.kill(os.getpid(), signal.SIGTERM)          # ignored while held
+        os.kill(os.getpid(), signal.SIGINT)
+        release()
+        assert signal.getsignal(signal.SIGTERM) is handler
+        with pytest.raises(KeyboardInterrupt):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.1)
+    finally:
+        signal.signal(signal.SIGTERM, before)

@@ -76,8 +76,9 @@ def test_the_grid_runs_every_task_and_tabulates_across_them(local_grid, capsys):
     assert all(v["skipped"] == v["stages"] for v in read_json(local_grid / "results.json")["runs"].values())
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture
 def grid_ray(tiny_quick):
+    """A local Ray instance for one test (one left running would serve a later test's `--ray ADDRESS`)."""
     import ray
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False,
              runtime_env={"env_vars": {"PYTHONPATH": str(TESTS)},

@@ -89,4 +89,3 @@ def cmd_run(args) -> int:
         print("\n".join(summary_lines(results)))
     print(f"wrote {args.out / 'results.json'}, {args.out / 'results.md'} and {args.out / 'plots'}/")
     return 0
-

@@ -29,7 +29,7 @@ from ..utils.raypool import connect
 from .config import RunConfig, RunInterrupted
 from .plan import RunPlan, Stage
 from .results import build_results, write_results
-from .run import book, read_stages
+from .timings import book, read_stages
 
 CANCEL_WAIT_S = 60.0      # how long cancelled stages may take to stop (a training stage saves its checkpoint)
 FANNED_OUT = ("collect", "eval", "validate")     # their episodes are Ray actors of their own

@@ -7,11 +7,11 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..utils.fsio import NUMBER, atomic_write_json, check_fields, read_json
 from .config import RunConfig, RunInterrupted
 from .plan import RunPlan, Stage
 from .results import build_results, write_results
 from .stages import execute
+from .timings import book, read_stages
 
 STATUS_NOTE = {"resume": " (resuming its checkpoint)", "redo": " (again: unfinished or stale)", "run": ""}
 
@@ -69,23 +69,6 @@ def run_experiment(cfg: RunConfig) -> dict:
                 recording.close()
         plan.run.finish()
     return results
-
-
-def read_stages(path: Path) -> dict:
-    """stages.json (seconds and completeness per stage name), checked; {} before the first stage."""
-    if not path.is_file():
-        return {}
-    data = read_json(path)
-    check_fields(data, {name: {"seconds": NUMBER, "complete": bool} for name in data}, str(path))
-    return data
-
-
-def book(out: Path, timings: dict, stage: Stage, seconds: float, complete: bool) -> None:
-    """Add a stage's seconds to stages.json (a resumed stage's earlier attempts included)."""
-    earlier = timings.get(stage.name, {}).get("seconds", 0) if stage.status == "resume" else 0
-    stage.seconds = seconds
-    timings[stage.name] = {"seconds": round(earlier + seconds, 1), "complete": complete}
-    atomic_write_json(out / "stages.json", timings)
 
 
 def _timed(plan: RunPlan, stage: Stage, timings: dict, out: Path) -> None:

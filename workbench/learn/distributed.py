@@ -19,6 +19,8 @@ from __future__ import annotations
 import contextlib
 import datetime
 import os
+import signal
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,6 +122,22 @@ def peers_watched():
             raise
         reason = str(e).split("] ", 1)[-1].split(". ")[0]
         raise PeerStopped(f"another process of this torchrun job stopped ({reason})") from None
+
+
+def hold_interrupts():
+    """Ignore Ctrl-C and SIGTERM until the returned function is called. After a first interrupt,
+    recording what is kept must not be cut short by a second one: torchrun's SIGTERM to the ranks
+    that survive one that died, or a repeated Ctrl-C. Outside the main thread nothing is held."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    for s in saved:
+        signal.signal(s, signal.SIG_IGN)
+
+    def restore() -> None:
+        for s, handler in saved.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+    return restore
 
 
 def launched() -> Ranks:

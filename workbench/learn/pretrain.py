@@ -28,7 +28,7 @@ from ..utils.errors import WorkbenchError
 from ..utils.fsio import atomic_save_safetensors, atomic_savefig, atomic_write_json, read_json, read_safetensors
 from ..utils.runs import RunFolder, require_run
 from .contrastive import BatchSampler, Objective, propra_weights
-from .distributed import Ranks, autocast_for, gather, launched, peers_watched, wrap
+from .distributed import Ranks, autocast_for, gather, hold_interrupts, launched, peers_watched, wrap
 from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig, read_resnet18_weights
 from .samples import MODALITIES, Normalizer, Samples, build_samples, sensor_histories, split_episodes
 
@@ -299,6 +299,7 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
         except KeyboardInterrupt as e:
             interrupted = True           # the best checkpoint so far (if any) is on disk
             stopped = str(e) or None     # why, where another rank stopped the job (distributed.PeerStopped)
+            release = hold_interrupts()  # until the summary says what is kept
         finally:
             bar.close()
         meta_extra = {"best_epoch": best_epoch, "best_val_loss": best, "interrupted": interrupted,
@@ -309,8 +310,10 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
         ranks.folder(run).finish("interrupted" if interrupted else "complete")
     if not interrupted:
         ranks.barrier()                  # the folder is complete and unlocked before any rank reads it
-    elif not ranks.main:
-        raise KeyboardInterrupt          # without a word: rank 0 says what is kept
+    else:
+        release()
+        if not ranks.main:
+            raise KeyboardInterrupt      # without a word: rank 0 says what is kept
     if logger is not None:
         if best_epoch:
             _log_embeddings(logger, out, samples, val_eps, method)

@@ -44,7 +44,7 @@ from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write,
                           read_json, read_safetensors)
 from ..utils.memory import peak_rss_mib
 from ..utils.runs import RunFolder, require_run
-from .distributed import Ranks, autocast_for, launched, peers_watched, wrap
+from .distributed import Ranks, autocast_for, hold_interrupts, launched, peers_watched, wrap
 from .encoders import SensorEncoderConfig
 from .policy import (EMA, PRESETS, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,
                      random_shift)
@@ -300,6 +300,7 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
         except KeyboardInterrupt as e:
             interrupted = True            # the last epoch's checkpoint is on disk
             stopped = str(e) or None      # why, where another rank stopped the job (distributed.PeerStopped)
+            release = hold_interrupts()   # until the summary says what is kept
         finally:
             bar.close()
             if logger is not None:
@@ -316,6 +317,7 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     steps = (epochs_done - start_epoch) * steps_per_epoch
     summary["steps_per_s"] = steps / summary["seconds"] if steps > 0 else None
     if interrupted:            # the other ranks stop without a word: rank 0 says what is kept
+        release()
         raise TrainingInterrupted(summary) if ranks.main else KeyboardInterrupt
     return summary
 
