@@ -51,6 +51,25 @@ def test_a_dead_actor_has_its_item_retried_and_counted_once(local_ray, tmp_path)
     assert died.exists()
 
 
+def test_pools_that_compete_for_the_cpus_take_them_whole_and_finish(local_ray):
+    """Two stages' pools of 2 actors on 2 CPUs (`run --ray` fans out eval stages side by side):
+    each reserves its CPUs as one placement group, so neither waits for ever on half of them;
+    more workers than CPUs are fewer actors."""
+    import ray
+
+    def square(x: int) -> int:      # defined here, so Ray ships it by value
+        return x * x
+
+    @ray.remote(num_cpus=0)
+    def stage(n: int) -> list[int]:
+        with ray_pool(None, 2) as pool:
+            return list(pool.map(square, range(n)))
+
+    assert ray.get([stage.remote(6), stage.remote(6)], timeout=120) == [[0, 1, 4, 9, 16, 25]] * 2
+    with ray_pool(None, 5) as pool:
+        assert len(pool.actors) == 2 and list(pool.map(square, range(3))) == [0, 1, 4]
+
+
 def test_eval_on_ray_equals_the_serial_run(local_ray, tiny_policy, tmp_path):
     reports = {}
     for name, kw in {"serial": {}, "ray": {"ray": "", "workers": 2}}.items():

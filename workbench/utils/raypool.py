@@ -98,9 +98,24 @@ class _Actor:
 
 
 class RayPool:
+    """The actors' CPUs are one placement group, reserved whole or not yet: two pools that each
+    held some of their actors' CPUs while waiting for the rest would wait for ever (an item
+    handed to an actor that cannot start never returns). More workers than the cluster has CPUs
+    are fewer actors."""
+
     def __init__(self, ray, workers: int, init: Callable | None, initargs: tuple, shared=None):
         from ray.util import ActorPool
-        actor = ray.remote(num_cpus=1, max_restarts=RETRIES, max_task_retries=RETRIES)(_Actor)
+        from ray.util.placement_group import placement_group, remove_placement_group
+        from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+        workers = max(1, min(workers, int(ray.cluster_resources().get("CPU", 1))))
+        self.group, self.actors = placement_group([{"CPU": 1}] * workers), []
+        try:
+            ray.get(self.group.ready())
+        except BaseException:               # Ctrl-C while waiting for the CPUs: nothing is left reserved
+            remove_placement_group(self.group)
+            raise
+        actor = ray.remote(num_cpus=1, max_restarts=RETRIES, max_task_retries=RETRIES)(_Actor).options(
+            scheduling_strategy=PlacementGroupSchedulingStrategy(self.group))
         self.shared = ray.put(shared) if shared is not None else None      # once, whatever the number of actors
         self.actors = [actor.remote(init, initargs) for _ in range(workers)]
         self.pool = ActorPool(self.actors)
@@ -127,14 +142,17 @@ def ray_pool(address: str | None, workers: int, init: Callable | None = None, in
     `init(shared, *initargs)` (`shared` from the object store, put there once) or
     `init(*initargs)`. The actors are ended with the block, by an error or Ctrl-C too (their
     work in flight is dropped), and a Ray instance this call started is shut down."""
+    from ray.util.placement_group import remove_placement_group
     ray, started = connect(address)
     pool = None
     try:
         pool = RayPool(ray, workers, init, initargs, shared)
         yield pool
     finally:
-        for a in pool.actors if pool is not None else ():
-            ray.kill(a, no_restart=True)
+        if pool is not None:
+            for a in pool.actors:
+                ray.kill(a, no_restart=True)
+            remove_placement_group(pool.group)
         if started:
             ray.shutdown()
 
