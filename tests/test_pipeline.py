@@ -184,8 +184,8 @@ def _rc(argv) -> int:
 
 
 @pytest.mark.parametrize("extra, expected", [
-    (["--conditions", "vision,clip"], "argument --conditions: unknown condition 'clip'; expected a comma-separated "
-                                      "list of: vision, none, image, image-pair, propra"),
+    (["--conditions", "vision,clip"], "argument --conditions: unknown condition 'clip'; expected all or a "
+                                      "comma-separated list of: vision, none, image, image-pair, propra"),
     (["--seeds", "0"], "argument --seeds: expected an integer >= 1, got '0'"),
     (["--trials", "0"], "argument --trials: expected an integer >= 1"),
     (["--task", "pick_mug"], "pick_mug"),
