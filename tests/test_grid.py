@@ -121,6 +121,9 @@ def test_the_grid_on_ray_resumes_after_ctrl_c_and_equals_the_local_grid(local_gr
 
 
 def test_grid_bad_input_is_one_line_before_anything_is_created(tiny_dataset, tmp_path, capsys):
+    single = tmp_path / "single"
+    single.mkdir()
+    (single / "run.json").write_text(json.dumps({"verb": "run", "state": "complete", "task": "pick_cup"}))
     before = snapshot(tmp_path)
     for args, expected in [
         (["--tasks", "pick_cup,nope"], "argument --tasks: unknown task 'nope'"),
@@ -131,7 +134,9 @@ def test_grid_bad_input_is_one_line_before_anything_is_created(tiny_dataset, tmp
         (["--task", "pick_cup", "--ray", "--rerun-save", str(tmp_path / "x.rrd")],
          "--ray and --rerun/--rerun-save exclude each other"),
         (["--tasks", "pick_cup", "--conditions", "all,vision"], "unknown condition 'all'"),
+        (["--tasks", "pick_cup", "--out", str(single)], f"--out {single} holds the run of one task (`workbench "
+                                                        "run --task`), not a grid"),
     ]:
-        rc = main(["run", *args, "--out", str(tmp_path / "g")])
+        rc = main(["run", *args] + ([] if "--out" in args else ["--out", str(tmp_path / "g")]))
         assert_one_error(rc, capsys.readouterr().err, "run", expected)
     assert snapshot(tmp_path) == before

@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 from ..utils.errors import WorkbenchError
-from ..utils.runs import RunFolder
+from ..utils.runs import RunFolder, read_marker
 from .config import RunConfig, RunInterrupted
 from .grid_results import grid_results, write_grid_results
 from .plan import RunPlan
@@ -43,6 +43,11 @@ def run_grid(template: RunConfig, tasks: list[str]) -> dict:
     """Run (or resume) every task's `workbench run` and write the tables across them; returns
     DIR/results.json's content. Ctrl-C raises RunInterrupted naming the task and stage."""
     cfgs = task_configs(template, tasks)
+    marker = read_marker(template.out) if template.out.is_dir() else None
+    if marker is not None and marker["verb"] != "grid":
+        held = "the run of one task (`workbench run --task`)" if marker["verb"] == "run" else f"a {marker['verb']} run"
+        raise WorkbenchError(f"--out {template.out} holds {held}, not a grid (`workbench run --tasks`); "
+                             "choose another --out")
     folder = RunFolder(template.out, "grid", resume=True, info={"tasks": tasks})
     for cfg in cfgs:
         RunPlan(cfg)                     # every task's inputs and folder checked before anything is created
