@@ -160,7 +160,7 @@ def _wait(ray, pending: dict, plans: list[RunPlan], timings: list[dict], bar, se
                                      f"{one_line(str(e))[:200]}); run the same command again to resume") from None
             book(plan.cfg.out, timings[k], stage, result["seconds"], complete=True)
             plan.notes += result["notes"]
-            bar.update(stage.weight)
+            bar.update(min(stage.weight, bar.total - bar.n))     # float sums in another order: never past 100 %
             bar.write(f"{_label(plan, stage, several)}: done in {result['seconds']:.0f} s")
 
 
