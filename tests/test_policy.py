@@ -227,6 +227,13 @@ def test_eval_reports_every_trial_and_workers_match_serial(tiny_policy, tmp_path
     rec = load_dataset(tmp_path / "rollouts", images=False)
     assert [e.record["device"] for e in rec.episodes] == ["policy", "policy"]
     assert [e.record["seed"] for e in rec.episodes] == [1000, 1001] and all(e.length == 40 for e in rec.episodes)
+    # their camera topics hold the frames the policy saw, one per prediction (what it read, rendered once)
+    from rosbags.rosbag2 import Reader
+
+    from workbench.data.bag import CAMERA_TOPICS
+    with Reader(rec.episodes[0].path) as bag:
+        counts = {c.topic: c.msgcount for c in bag.connections}
+    assert {counts[t] for t in CAMERA_TOPICS.values()} == {5} and counts["/action"] == 40
     assert "0/2 successful" in capsys.readouterr().out
 
 

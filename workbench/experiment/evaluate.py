@@ -95,7 +95,7 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
     on_chunk = _chunk_logger(logger, index, world) if logger is not None else None
     device = PolicyDevice(policy, seed, action_steps, on_chunk)
     loop = EpisodeLoop(world, task, seed, device, stop_after_success_s=SUCCESS_HOLD_S,
-                       render_all=record is not None or logger is not None)
+                       render_all=logger is not None)
     device.limits = world.robot.arm_limits          # the robot is loaded by the loop's reset
     if max_steps is not None:
         loop.limit = min(loop.limit, max_steps)

@@ -73,32 +73,31 @@ class ProximitySensor(SensorModality):
         self.offset = np.array(self.config.resting) + rng.normal(0.0, self.config.episode_offset_std, self.channels)
 
     def intensities(self) -> np.ndarray:
-        """Noise-free reflected intensity per channel (before scaling to counts)."""
-        w = self.world
+        """Noise-free reflected intensity per channel (before scaling to counts).
+
+        Called 100 times a second in every episode, so the rays are built and scored as arrays."""
+        w, c = self.world, self.config
         states = pb.getLinkStates(w.robot.id, self.links, computeForwardKinematics=True,
                                   physicsClientId=w.client)
-        starts, ends = [], []
         n_rays = len(self.directions)
-        for st in states:
-            rot = quat_to_matrix(st[5])
-            origin = np.array(st[4])
-            dirs = self.directions @ rot.T
-            starts.append(np.repeat(origin[None], n_rays, 0))
-            ends.append(origin + dirs * self.config.range)
-        starts = np.concatenate(starts)
-        ends = np.concatenate(ends)
+        origins = np.array([st[4] for st in states])                                  # [C, 3]
+        rots = np.stack([quat_to_matrix(st[5]) for st in states])                     # [C, 3, 3]
+        ends = (origins[:, None, :] + (self.directions @ rots.transpose(0, 2, 1)) * c.range).reshape(-1, 3)
+        starts = np.repeat(origins, n_rays, 0)
         hits = pb.rayTestBatch(starts.tolist(), ends.tolist(), physicsClientId=w.client)
+        found = [(i, h) for i, h in enumerate(hits)
+                 if h[0] >= 0 and not (h[0] == w.robot.id and h[1] in self.own)]
         out = np.zeros(self.channels)
-        dirs = (ends - starts) / self.config.range
-        for i, (body, link, fraction, _, normal) in enumerate(hits):
-            if body < 0 or (body == w.robot.id and link in self.own):
-                continue
-            d = fraction * self.config.range
-            cos_inc = max(0.0, -float(np.dot(normal, dirs[i])))
-            ch = i // n_rays
-            out[ch] += (w.reflectivity(body, link) * cos_inc * self.weights[i % n_rays]
-                        * _window(np.array(d), self.config.range) / (d + self.config.d0) ** 2)
-        return out
+        if not found:
+            return out
+        idx = np.array([i for i, _ in found])
+        d = np.array([h[2] for _, h in found]) * c.range
+        normals = np.array([h[4] for _, h in found])
+        dirs = (ends[idx] - starts[idx]) / c.range
+        cos_inc = np.maximum(0.0, -np.einsum("ij,ij->i", normals, dirs))
+        refl = np.array([w.reflectivity(h[0], h[1]) for _, h in found])
+        term = refl * cos_inc * self.weights[idx % n_rays] * _window(d, c.range) / (d + c.d0) ** 2
+        return np.bincount(idx // n_rays, weights=term, minlength=self.channels).astype(float)
 
     def read(self, world):
         value = self.offset + self.gain * self.intensities()
