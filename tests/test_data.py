@@ -116,6 +116,30 @@ def test_collect_resumes_and_tops_up(tmp_path):
         DatasetWriter(tmp_path / "ds", {"task": "pick_cup"})
 
 
+def test_collect_without_cameras_records_the_same_episode_but_its_images(tmp_path, tiny_dataset, capsys):
+    """Held-out demonstrations for the probes: no camera topic, nothing else changed (rendering
+    does not touch the physics); a topped-up folder keeps the setting; training refuses it."""
+    out = tmp_path / "nc"
+    assert main(["collect", "--task", "pick_cup", "--device", "scripted", "--headless", "--episodes", "1",
+                 "--no-cameras", "--out", str(out)]) == 0
+    bag = next(out.glob("episode_*"))
+    with Reader(bag) as r:
+        assert not [c.topic for c in r.connections if "/camera/" in c.topic and c.msgcount]
+    blind, seen = read_bag(bag), read_bag(next(tiny_dataset.glob("episode_*")))     # both seed 0
+    assert blind.images == {} and seen.images
+    assert np.array_equal(blind.state, seen.state) and np.array_equal(blind.action, seen.action)
+    assert all(np.array_equal(blind.sensors[m][1], seen.sensors[m][1]) for m in seen.sensors)
+    assert json.loads((out / "index.json").read_text())["settings"]["cameras"] == []
+    with pytest.raises(WorkbenchError, match=r"holds episodes recorded with cameras \[\]; asked for \['hand', 'front'\]"):
+        collect_scripted(CollectConfig(task="pick_cup", out=out, episodes=2, image_size=16))
+    capsys.readouterr()
+    assert main(["train", "--data", str(out), "--no-encoders", "--out", str(tmp_path / "p")]) == 2
+    assert "no hand camera images; the policy needs hand, front" in capsys.readouterr().err
+    assert main(["collect", "--task", "pick_cup", "--device", "keyboard", "--no-cameras", "--episodes", "1",
+                 "--out", str(tmp_path / "k")]) == 2
+    assert "--no-cameras needs --device scripted" in capsys.readouterr().err
+
+
 def test_killed_collection_keeps_every_saved_bag_whole(tmp_path):
     out = tmp_path / "ds"
     cmd = [sys.executable, "-m", "workbench", "collect", "--task", "pick_cup", "--device", "scripted", "--headless",

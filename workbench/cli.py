@@ -47,16 +47,16 @@ def _cmd_collect(args) -> int:
         raise WorkbenchError(f"--headless needs --device scripted; --device {args.device} is operated in the window")
     if args.ray is not None and not args.headless:
         raise WorkbenchError("--ray records on Ray actors, headless: it needs --device scripted --headless")
+    cfg = CollectConfig(task=args.task, out=args.out, episodes=args.episodes, device=args.device,
+                        seed=args.seed, image_size=args.image_size, image_format=args.image_format,
+                        workers=args.workers, keep_failures=args.keep_failures, rerun=args.rerun,
+                        rerun_save=args.rerun_save, ray=args.ray, cameras=not args.no_cameras)
     if args.device != "scripted":
         require_display(f"--device {args.device}", "use --device scripted --headless")
     elif not args.headless:
         require_display("--device scripted without --headless", "add --headless")
     if args.rerun:
         require_viewer()
-    cfg = CollectConfig(task=args.task, out=args.out, episodes=args.episodes, device=args.device,
-                        seed=args.seed, image_size=args.image_size, image_format=args.image_format,
-                        workers=args.workers, keep_failures=args.keep_failures, rerun=args.rerun,
-                        rerun_save=args.rerun_save, ray=args.ray)
     first = split_of(args.seed)
     if first != "demonstrations":            # allowed (probe sets, studies), but never silently
         print(f"workbench collect: note: --seed {args.seed} lies in the {first} range (tasks/seeds.py); "
@@ -297,6 +297,10 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=1,
                          help="scripted: parallel processes (default 1)")
     collect.add_argument("--keep-failures", action="store_true", help="scripted: also save failed episodes")
+    collect.add_argument("--no-cameras", action="store_true",
+                         help="scripted: record no camera images, only q_t, joints, actions and the fingertip "
+                              "sensors (held-out demonstrations for `analyze`, whose probes read the fingertips "
+                              "alone; half the time)")
     add_ray_flag(collect)
     add_rerun_flags(collect)
     replay = sub.add_parser("replay", help="replay a recorded episode into Rerun")

@@ -37,7 +37,7 @@ INDEX = "index.json"
 CACHE_VERSION = 2
 # Settings a folder keeps for all its episodes: a top-up must ask for the same (name as shown). A
 # folder of recorded rollouts (`eval --record`) also keeps the policy and the rollout settings.
-KEPT_SETTINGS = {"task": "task", "image_size": "--image-size", "image_format": "--image-format",
+KEPT_SETTINGS = {"task": "task", "image_size": "--image-size", "image_format": "--image-format", "cameras": "cameras",
                  "recorded_by": "verb", "policy": "--policy", "policy_epochs": "policy epochs",
                  "max_steps": "--max-steps", "action_steps": "--action-steps"}
 

@@ -26,7 +26,7 @@ def _collect(plan: RunPlan, stage: Stage) -> None:
     if stage.subject == "probe":          # held-out demonstrations: the probe range, never trained on
         cfg = CollectConfig(task=plan.cfg.task, out=plan.layout.probe_data, episodes=plan.cfg.probe_episodes,
                             seed=SPLITS["probe"].start, image_size=plan.image_size, workers=plan.cfg.workers,
-                            ray=plan.cfg.ray)
+                            ray=plan.cfg.ray, cameras=False)       # the probes read the fingertips alone
     else:
         cfg = CollectConfig(task=plan.cfg.task, out=plan.layout.data, episodes=plan.episodes,
                             image_size=plan.image_size, workers=plan.cfg.workers, ray=plan.cfg.ray)

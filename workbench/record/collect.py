@@ -45,6 +45,7 @@ class CollectConfig:
     rerun: bool = False
     rerun_save: Path | None = None
     ray: str | None = None             # scripted only: the workers are Ray actors; "" Ray's default address
+    cameras: bool = True               # scripted only: False records no camera images (fingertip probes)
 
     def __post_init__(self):
         if self.episodes < 1:
@@ -53,14 +54,19 @@ class CollectConfig:
             raise WorkbenchError(f"--workers must be at least 1, got {self.workers}")
         if self.ray is not None and (self.rerun or self.rerun_save):
             raise WorkbenchError("--ray and --rerun/--rerun-save exclude each other: Ray's actors log nowhere")
+        if not self.cameras and self.device != "scripted":
+            raise WorkbenchError(f"--no-cameras needs --device scripted; --device {self.device} is operated in "
+                                 "the window, from the cameras")
 
     def settings(self) -> dict:
-        return {"task": self.task, "seed": self.seed, "image_size": self.image_size,
-                "image_format": self.image_format, "recorded_by": "collect"}
+        return {"task": self.task, "seed": self.seed, "image_size": self.image_size if self.cameras else None,
+                "image_format": self.image_format, "recorded_by": "collect",
+                "cameras": list(default_cameras()) if self.cameras else []}
 
 
-def make_world(image_size: int, gui: bool = False) -> World:
-    return World(WorldConfig(cameras=default_cameras(image_size), gui=gui))
+def make_world(image_size: int, gui: bool = False, cameras: bool = True) -> World:
+    """The cell with its two cameras at `image_size` px, or none (`cameras` False: nothing renders)."""
+    return World(WorldConfig(cameras=default_cameras(image_size) if cameras else {}, gui=gui))
 
 
 def episode_record(world: World, task: Task, result: EpisodeResult, device: str, onset: int | None) -> dict:
@@ -137,9 +143,9 @@ def record_episode(world: World, task: Task, seed: int, path: Path, image_format
 _worker: dict = {}
 
 
-def _init_worker(task_name: str, image_size: int) -> None:
+def _init_worker(task_name: str, image_size: int, cameras: bool = True) -> None:
     _worker["task"] = load_task(task_name)
-    _worker["world"] = make_world(image_size)
+    _worker["world"] = make_world(image_size, cameras=cameras)
 
 
 def _record_seed(args: tuple[int, str, str]) -> tuple[int, dict, bool]:
@@ -189,7 +195,7 @@ def collect_scripted(cfg: CollectConfig) -> dict:
             if cfg.ray is not None:
                 _collect_on_ray(cfg, ds, handle)
             elif cfg.workers == 1 or cfg.episodes - start <= 1 or logger is not None:
-                world = make_world(cfg.image_size)
+                world = make_world(cfg.image_size, cameras=cfg.cameras)
                 try:
                     while ds.count < cfg.episodes:
                         seed = ds.next_seed
@@ -216,7 +222,7 @@ def _collect_parallel(cfg: CollectConfig, ds: DatasetWriter, handle) -> None:
     on Ctrl-C or an error they are stopped at once (their episodes in progress are lost)."""
     next_seed = ds.next_seed
     pending: dict[int, tuple] = {}
-    with worker_pool(cfg.workers, _init_worker, (cfg.task, cfg.image_size)) as pool:
+    with worker_pool(cfg.workers, _init_worker, (cfg.task, cfg.image_size, cfg.cameras)) as pool:
         while ds.count < cfg.episodes:
             while len(pending) < min(2 * cfg.workers, cfg.episodes - ds.count):
                 path = ds.tmp_path(next_seed)
@@ -232,7 +238,7 @@ def _collect_on_ray(cfg: CollectConfig, ds: DatasetWriter, handle) -> None:
     """`_collect_parallel` with Ray actors (`--ray`): the same seeds in flight, saved in seed
     order, so the dataset is the same as the serial run's."""
     next_seed, in_flight = ds.next_seed, 0
-    with ray_pool(cfg.ray or None, cfg.workers, _init_worker, (cfg.task, cfg.image_size)) as pool:
+    with ray_pool(cfg.ray or None, cfg.workers, _init_worker, (cfg.task, cfg.image_size, cfg.cameras)) as pool:
         while ds.count < cfg.episodes:
             while in_flight < min(2 * cfg.workers, cfg.episodes - ds.count):
                 pool.submit(_record_seed_packed, (next_seed, cfg.image_format))
