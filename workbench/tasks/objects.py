@@ -12,15 +12,23 @@ from ..sim.world import Part, World
 from .base import yaw_quat
 
 
+FOOT_GAP = 0.002     # m between the table and a cup's wall boxes (inside its 8 mm bottom disc)
+
+
 def cup(world: World, x: float, y: float, yaw: float, radius: float, height: float, wall: float, mass: float,
         color, reflectivity: float, friction: float, segments: int = 16) -> int:
-    """A hollow cylinder with a bottom: a ring of wall boxes around a disc."""
+    """A hollow cylinder with a bottom: a ring of wall boxes standing on a disc.
+
+    The cup stands on the disc alone, as a real cup on its foot: the walls start `FOOT_GAP` above
+    the table (hidden behind the disc's rim), so the table holds the disc's few contact points
+    instead of 4 more per wall box, which made PickCup's physics step four times the others'."""
     parts = [Part("cylinder", (radius, 0.008), (0.0, 0.0, 0.004))]
     half_t = radius * math.tan(math.pi / segments) + 0.001
     r_c = radius - wall / 2
+    half_h = (height - FOOT_GAP) / 2
     for k in range(segments):
         a = 2 * math.pi * k / segments
-        parts.append(Part("box", (wall / 2, half_t, height / 2), (r_c * math.cos(a), r_c * math.sin(a), height / 2),
+        parts.append(Part("box", (wall / 2, half_t, half_h), (r_c * math.cos(a), r_c * math.sin(a), FOOT_GAP + half_h),
                           yaw_quat(a)))
     return world.add_body(parts, (x, y, 0.0), yaw_quat(yaw), mass=mass, color=color,
                           reflectivity=reflectivity, friction=friction)
