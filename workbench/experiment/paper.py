@@ -22,5 +22,3 @@ PAPER_TTC = {            # R² of the time to contact from the frozen proximity 
     "open_lid": {"propra": (0.680, 0.026), "image": (0.652, 0.006), "image-pair": (0.643, 0.005),
                  "untrained": (0.622, 0.009), "raw": (0.400, None)},
 }
-
-# Rough seconds of each stage on a 2-core CPU with the quick preset (README's measurements); only

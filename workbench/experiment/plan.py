@@ -36,8 +36,9 @@ from .layout import Layout, index_rows, read_or_none, run_state
 
 # Rough seconds of each stage on a 2-core CPU with the quick preset (README's measurements); only
 # their ratios matter: they weight the plan bar, whose ETA then follows the measured pace.
-COST = {"collect_episode": 4.7, "pretrain_epoch_episode": {"propra": 0.105, "image": 0.83, "image-pair": 0.83},
-        "train_epoch_episode": 1.4, "eval_step": 0.0123, "analyze": 10.0}
+COST = {"collect_episode": 4.8, "collect_episode_no_cameras": 2.1,
+        "pretrain_epoch_episode": {"propra": 0.13, "image": 0.83, "image-pair": 0.83},
+        "train_epoch_episode": 1.0, "eval_step": 0.0086, "analyze": 10.0}
 PAPER_SLOWDOWN = {"pretrain": 6.0, "train": 50.0, "eval": 20.0}
 
 
@@ -151,7 +152,7 @@ class RunPlan:
             rows = index_rows(lay.probe_data) or []
             missing = max(0, cfg.probe_episodes - len(rows))
             probe = Stage("collect", f"collect {cfg.probe_episodes} held-out {cfg.task} episodes",
-                          COST["collect_episode"] * missing / cfg.workers, "skip" if not missing else "run",
+                          COST["collect_episode_no_cameras"] * missing / cfg.workers, "skip" if not missing else "run",
                           subject="probe")
             stages.append(probe)
         pretrain = {}

@@ -93,9 +93,10 @@ PRESETS = {
     # Sized for a 2-core CPU (README lists every deviation).
     # No dropout and one noise draw per observation: with EncoderLayer, 2.2x the steps/s of dropout
     # 0.1 and two draws, 98 / 100 as before on validation seeds 1000-1099 (batch 128: 94 and 92 / 100;
-    # README § Policy training).
+    # README § Policy training). 4 epochs (1,148 steps): 49 / 50 on validation seeds 1000-1049, as
+    # many as 7 epochs (48 / 50 with 5), in 57 % of the steps.
     "quick": PolicyConfig(image_size=64, image_encoder="cnn", image_pool="keypoints", random_shift=4, hidden=128,
-                          heads=4, ff=256, layers=3, dropout=0.0, epochs=7, batch=64, lr=1e-3, betas=(0.9, 0.999),
+                          heads=4, ff=256, layers=3, dropout=0.0, epochs=4, batch=64, lr=1e-3, betas=(0.9, 0.999),
                           warmup_steps=200, noise_per_obs=1, relative_actions=True, sensor_preset="quick"),
 }
 
