@@ -16,7 +16,7 @@ import numpy as np
 
 from ..devices.scripted import ScriptedExpert
 from ..sim.world import World
-from ..utils.config import from_dict
+from ..utils.config import IntSpan, Span, from_dict
 from ..utils.errors import WorkbenchError
 
 # Keep-out disc around the robot base (m, world frame): objects never start there.
@@ -26,15 +26,9 @@ ROBOT_KEEPOUT = 0.20
 @dataclass
 class Region:
     """Uniform placement of an object's centre (m) and yaw (rad) on the table."""
-    x: tuple[float, float]
-    y: tuple[float, float]
-    yaw: tuple[float, float] = (0.0, 0.0)
-
-    def __post_init__(self):
-        for name in ("x", "y", "yaw"):
-            lo, hi = getattr(self, name)
-            if lo > hi:
-                raise ValueError(f"{name} = [{lo}, {hi}] is empty (lower > upper)")
+    x: Span
+    y: Span
+    yaw: Span = (0.0, 0.0)
 
     def sample(self, rng: np.random.Generator) -> tuple[float, float, float]:
         return (float(rng.uniform(*self.x)), float(rng.uniform(*self.y)), float(rng.uniform(*self.yaw)))
@@ -43,16 +37,16 @@ class Region:
 @dataclass
 class ExpertTiming:
     """Randomised pacing of the scripted expert (control steps unless stated)."""
-    start_wait: tuple[int, int] = (5, 20)        # operator reaction before moving
-    transfer_speed: tuple[float, float] = (0.08, 0.11)    # m/s towards the pre-grasp pose
-    approach_speed: tuple[float, float] = (0.025, 0.033)  # m/s for the final descent
-    approach_height: tuple[float, float] = (0.08, 0.11)   # m above the grasp pose where descent starts
-    close_steps: tuple[int, int] = (20, 60)      # gripper closing ramp, like a held key at a chosen speed
-    settle_steps: tuple[int, int] = (12, 22)     # hold after closing
-    lift_speed: tuple[float, float] = (0.06, 0.08)
-    hold_steps: tuple[int, int] = (35, 55)       # hold at the end
-    offset: float = 0.012                        # m, uniform grasp-point error per axis (teleop-like)
-    tremor: float = 0.004                        # m/s, hand tremor on the twist
+    start_wait: IntSpan = (5, 20)           # operator reaction before moving
+    transfer_speed: Span = (0.08, 0.11)     # m/s towards the pre-grasp pose
+    approach_speed: Span = (0.025, 0.033)   # m/s for the final descent
+    approach_height: Span = (0.08, 0.11)    # m above the grasp pose where descent starts
+    close_steps: IntSpan = (20, 60)         # gripper closing ramp, like a held key at a chosen speed
+    settle_steps: IntSpan = (12, 22)        # hold after closing
+    lift_speed: Span = (0.06, 0.08)
+    hold_steps: IntSpan = (35, 55)          # hold at the end
+    offset: float = 0.012                   # m, uniform grasp-point error per axis (teleop-like)
+    tremor: float = 0.004                   # m/s, hand tremor on the twist
 
     def draw(self, rng: np.random.Generator) -> dict:
         out = {}

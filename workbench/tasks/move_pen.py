@@ -8,6 +8,7 @@ import numpy as np
 
 from ..devices.scripted import Grip, Move, Wait, grasp_yaw
 from ..sim.world import GRIPPER_MAX
+from ..utils.config import Colour, Unit
 from . import objects
 from .base import ExpertTiming, Region, Task, quat_yaw
 
@@ -17,8 +18,8 @@ class Pen:
     radius: float
     length: float
     mass: float
-    color: tuple[float, float, float, float]
-    reflectivity: float
+    color: Colour
+    reflectivity: Unit
     friction: float
     grasp_height: float                 # m, TCP height above the table when grasping
 
@@ -33,8 +34,8 @@ class Container:
     wall: float
     height: float
     mass: float
-    color: tuple[float, float, float, float]
-    reflectivity: float
+    color: Colour
+    reflectivity: Unit
     friction: float
 
     def __post_init__(self):

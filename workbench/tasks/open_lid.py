@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..devices.scripted import Grip, Move, Wait, grasp_yaw
+from ..utils.config import Colour, Unit
 from .base import ExpertTiming, Region, Task, quat_yaw
 from .move_pen import Container
 from . import objects
@@ -17,8 +18,8 @@ class Lid:
     thickness: float
     handle: tuple[float, float, float]  # full size of the handle bar: along, across, height (m)
     mass: float
-    color: tuple[float, float, float, float]
-    reflectivity: float
+    color: Colour
+    reflectivity: Unit
     friction: float
     grasp_above_lid: float              # m, TCP height above the lid's top surface when grasping
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..devices.scripted import Grip, Move, Wait, grasp_yaw
+from ..utils.config import Colour, Unit
 from .base import ExpertTiming, Region, Task, quat_yaw
 from . import objects
 
@@ -18,8 +19,8 @@ class PickObject:
     shape: str                          # "cup": size = (radius, height, wall); "block": size = (sx, sy, sz)
     size: tuple[float, ...]
     mass: float                         # kg
-    color: tuple[float, float, float, float]
-    reflectivity: float                 # seen by the proximity sensors, 0..1
+    color: Colour
+    reflectivity: Unit            # seen by the proximity sensors, 0..1
     friction: float
     grasp_height: float                 # m, TCP height above the table when grasping
     stiffness: float | None = None      # N/m contact stiffness: compliant (soft) object if set
@@ -31,8 +32,6 @@ class PickObject:
         need = 3
         if len(self.size) != need or min(self.size) <= 0:
             raise ValueError(f"size needs {need} positive numbers for a {self.shape}, got {list(self.size)}")
-        if not 0.0 <= self.reflectivity <= 1.0:
-            raise ValueError(f"reflectivity {self.reflectivity} outside [0, 1]")
         if self.mass <= 0:
             raise ValueError(f"mass must be positive, got {self.mass}")
 

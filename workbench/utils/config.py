@@ -1,8 +1,10 @@
 """Dataclass configs from TOML-like dicts, with one-line errors that name the file and the key.
 
 `from_dict(Cls, data, source)` fills a (possibly nested) dataclass from a dict: unknown keys,
-missing required keys and wrong types are errors; values are checked by the dataclass'
-`__post_init__`, whose ValueError is re-raised with the location.
+missing required keys and wrong types are errors; a field annotated with a constraint
+(`Colour`, `Span`, `IntSpan`, or `Annotated[T, Within(lo, hi)]`) is checked where it is read, so
+its error names the key and the expected range; what involves several fields is checked by the
+dataclass' `__post_init__`, whose ValueError is re-raised with the location.
 """
 
 from __future__ import annotations
@@ -12,11 +14,43 @@ import tomllib
 import types
 import typing
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 from .errors import WorkbenchError
 
 T = TypeVar("T")
+
+
+@dataclasses.dataclass(frozen=True)
+class Within:
+    """Every number of the value lies in [lo, hi]."""
+    lo: float
+    hi: float
+
+    def problem(self, value) -> str | None:
+        values = list(value) if isinstance(value, tuple) else [value]
+        if all(self.lo <= v <= self.hi for v in values):
+            return None
+        what = "values" if isinstance(value, tuple) else "a value"
+        return f"expected {what} in [{self.lo:g}, {self.hi:g}], got {_show(value)}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Ordered:
+    """A [low, high] range that is not empty."""
+
+    def problem(self, value) -> str | None:
+        return None if value[0] <= value[1] else f"expected [low, high] with low <= high, got {_show(value)} (empty)"
+
+
+Colour = Annotated[tuple[float, float, float, float], Within(0.0, 1.0)]     # RGBA
+Unit = Annotated[float, Within(0.0, 1.0)]                                     # a fraction, e.g. reflectivity
+Span = Annotated[tuple[float, float], Ordered()]                              # uniform draw from [low, high]
+IntSpan = Annotated[tuple[int, int], Ordered()]
+
+
+def _show(value) -> str:
+    return f"[{', '.join(f'{v:g}' for v in value)}]" if isinstance(value, tuple) else f"{value:g}"
 
 
 def _describe(value: Any) -> str:
@@ -26,6 +60,13 @@ def _describe(value: Any) -> str:
 def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
     where = f"{source}: {key}"
     origin = typing.get_origin(tp)
+    if origin is Annotated:
+        value = _convert(tp.__origin__, value, source, key)
+        for check in tp.__metadata__:
+            problem = value is not None and check.problem(value)
+            if problem:
+                raise WorkbenchError(f"{where}: {problem}")
+        return value
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise WorkbenchError(f"{where}: expected a table, got {_describe(value)}")
@@ -63,7 +104,7 @@ def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
 
 def from_dict(cls: type[T], data: dict, source: str, prefix: str = "") -> T:
     """Build `cls` from `data`; errors read '<source>: <prefix.key>: what was expected'."""
-    hints = typing.get_type_hints(cls)
+    hints = typing.get_type_hints(cls, include_extras=True)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     where = f"{source}: {prefix}" if prefix else source
     unknown = sorted(set(data) - set(fields))
