@@ -97,7 +97,7 @@ class ProximitySensor(SensorModality):
         cos_inc = np.maximum(0.0, -np.einsum("ij,ij->i", normals, dirs))
         refl = np.array([w.reflectivity(h[0], h[1]) for _, h in found])
         term = refl * cos_inc * self.weights[idx % n_rays] * _window(d, c.range) / (d + c.d0) ** 2
-        return np.bincount(idx // n_rays, weights=term, minlength=self.channels).astype(float)
+        return np.bincount(idx // n_rays, weights=term, minlength=self.channels)
 
     def read(self, world):
         value = self.offset + self.gain * self.intensities()
