@@ -14,10 +14,10 @@ from workbench.teleop.session import collect_teleop
 from workbench.utils.errors import WorkbenchError
 
 
-def _episode(renderer, steps: int):
+def _episode(renderer, steps: int, task: str = "pick_cup"):
     world = make_world(32)
     try:
-        loop = EpisodeLoop(world, load_task("pick_cup"), 3, renderer=renderer(world) if renderer else None)
+        loop = EpisodeLoop(world, load_task(task), 3, renderer=renderer(world) if renderer else None)
         assert list(loop.obs.images) == ["hand", "front"]
         out = [loop.step()[0] for _ in range(steps)]
         final = loop.latest_images()
@@ -28,12 +28,13 @@ def _episode(renderer, steps: int):
         world.close()
 
 
-@pytest.mark.parametrize("cameras", [None, ("hand",)])
-def test_a_render_worker_gives_the_in_process_images_bit_for_bit(cameras):
-    """All cameras in the worker, or the hand camera there and the front one in this process."""
+@pytest.mark.parametrize("cameras, task", [(None, "pick_cup"), (("hand",), "pick_cup"), (("hand",), "pick_cup_real")])
+def test_a_render_worker_gives_the_in_process_images_bit_for_bit(cameras, task):
+    """All cameras in the worker, or the hand camera there and the front one in this process; in a
+    realistic cell too (delayed frames, drops, noise, light)."""
     steps = 220                        # the expert reaches the cup: contact, the hand camera full of it
-    plain, plain_last = _episode(None, steps)
-    piped, piped_last = _episode(lambda world: RenderWorker(world, cameras), steps)
+    plain, plain_last = _episode(None, steps, task)
+    piped, piped_last = _episode(lambda world: RenderWorker(world, cameras), steps, task)
     assert [o.step for o in piped] == list(range(steps))
     for a, b in zip(plain, piped):
         assert list(a.images) == list(b.images) == ["hand", "front"]

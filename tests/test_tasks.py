@@ -15,7 +15,9 @@ from workbench.tasks import load_task, load_task_file, task_names
 from workbench.utils.errors import WorkbenchError
 from workbench.utils.paths import TASKS_DIR
 
-TASKS = ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
+CLEAN = ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
+REALISTIC = ["pick_cup_real"]
+TASKS = sorted(CLEAN + REALISTIC)
 
 
 class DoNothing(Device):
@@ -33,17 +35,18 @@ class DoNothing(Device):
         return self.t >= self.steps
 
 
-def test_the_four_tasks_are_listed(capsys):
+def test_the_four_tasks_and_their_realistic_variants_are_listed(capsys):
     assert task_names() == TASKS
+    assert all(load_task(n).realistic for n in REALISTIC) and not any(load_task(n).realistic for n in CLEAN)
     assert main(["tasks"]) == 0
     out = capsys.readouterr().out
-    assert all(name in out for name in TASKS) and len(out.strip().splitlines()) == 4
+    assert all(name in out for name in TASKS) and len(out.strip().splitlines()) == len(TASKS)
 
 
 def test_unknown_task_name_lists_the_valid_ones(capsys):
     assert main(["tasks", "pick_cupp"]) == 2
     err = capsys.readouterr().err
-    assert "unknown task 'pick_cupp'; expected one of: move_pen, open_lid, pick_cup, pick_sponge" in err
+    assert f"unknown task 'pick_cupp'; expected one of: {', '.join(TASKS)}" in err
 
 
 @pytest.mark.parametrize("name", TASKS)

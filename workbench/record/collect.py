@@ -77,6 +77,7 @@ def episode_record(world: World, task: Task, result: EpisodeResult, device: str,
         "success": result.success, "success_detected": result.success, "success_step": result.success_step,
         "contact_onset": onset,
         "objects": task.describe_objects(world),
+        **({"variant": variant} if (variant := task.describe_variant(world)) else {}),
         "rates": {"control_hz": c.control_hz, "sensor_hz": c.sensor_hz, "physics_hz": c.physics_hz},
         "calibration": {s.name: s.calibration() for s in world.sensors},
         "cameras": {name: {"width": cc.width, "height": cc.height, "fov_deg": cc.fov_deg}

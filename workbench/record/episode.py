@@ -41,7 +41,8 @@ class EpisodeLoop:
     """Reset on construction; `step()` applies one action and returns the pair (obs_t, a_t).
 
     The episode is finished when the device is done, at the task's time limit, or (with
-    `stop_after_success_s`, as in evaluation and teleop) once success has held that long.
+    `stop_after_success_s`, as in evaluation and teleop) once success has held that long. A
+    task with `hold_s` succeeds only if its predicate has held that long when the episode ends.
     Without a device, the task's scripted expert acts. With `render_all` False, a step renders
     the cameras only when the device will read them (`Device.reads_images`): for rollouts that
     record nothing; the episode is the same, as rendering does not touch the physics. With a
@@ -62,7 +63,8 @@ class EpisodeLoop:
         self.device.reset()
         hz = world.config.control_hz
         self.limit = task.max_steps(hz)
-        self.hold = None if stop_after_success_s is None else int(round(stop_after_success_s * hz))
+        self.need = int(round(task.hold_s * hz))        # steps success must have held (a held grasp)
+        self.hold = None if stop_after_success_s is None else max(int(round(stop_after_success_s * hz)), self.need)
         self.t, self.held, self.success_step = 0, 0, None
         self.shown = self.obs.images
 
@@ -103,13 +105,15 @@ class EpisodeLoop:
     def _complete(self, obs: Observation) -> Observation:
         """Collect the worker's images of `obs` (the oldest frame in flight) unless they are in."""
         if self.renderer is not None and len(obs.images) < len(self.world.cameras):
-            images = {**obs.images, **self.renderer.result()}
+            drawn = {c: self.world.finish_image(c, im, obs.frame_step) for c, im in self.renderer.result().items()}
+            images = {**obs.images, **drawn}
             obs.images = {c: images[c] for c in self.world.cameras}       # the world's order, as in process
         self.shown = obs.images
         return obs
 
     def result(self) -> EpisodeResult:
-        return EpisodeResult(seed=self.seed, steps=self.t, success=self.task.success(self.world),
+        success = self.task.success(self.world) and self.held >= self.need
+        return EpisodeResult(seed=self.seed, steps=self.t, success=success,
                              success_step=self.success_step, timed_out=self.t >= self.limit and not self.device.done)
 
 

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .bullet import pb
+from .cell import CLEAN_LIGHT
 
 SIZE_RANGE = (8, 2048)          # pixels, per side: what TinyRenderer and the bags handle
 
@@ -45,7 +46,16 @@ class Camera:
         self.config = config
         c = config
         self.projection = pb.computeProjectionMatrixFOV(c.fov_deg, c.width / c.height, c.near, c.far)
-        self.fixed_view = None if c.mount else pb.computeViewMatrix(c.eye, c.target, (0, 0, 1))
+        self.place()
+
+    def place(self, eye_offset=None, target_offset=None, light: dict | None = None) -> None:
+        """This episode's pose (a fixed camera's eye and target moved by the offsets, m) and light
+        (`getCameraImage`'s light keywords); without arguments, the configured ones."""
+        c = self.config
+        eye = np.add(c.eye, 0.0 if eye_offset is None else eye_offset)
+        target = np.add(c.target, 0.0 if target_offset is None else target_offset)
+        self.fixed_view = None if c.mount else pb.computeViewMatrix(eye.tolist(), target.tolist(), (0, 0, 1))
+        self.light = dict(CLEAN_LIGHT if light is None else light)
 
     def view_matrix(self, world) -> tuple[float, ...]:
         if self.fixed_view is not None:
@@ -70,6 +80,5 @@ class Camera:
         c = self.config
         _, _, rgba, _, _ = pb.getCameraImage(
             c.width, c.height, self.view_matrix(world), self.projection, renderer=pb.ER_TINY_RENDERER,
-            flags=pb.ER_NO_SEGMENTATION_MASK, shadow=0, lightDirection=(0.4, -0.3, 1.0),
-            physicsClientId=world.client)
+            flags=pb.ER_NO_SEGMENTATION_MASK, shadow=0, physicsClientId=world.client, **self.light)
         return np.asarray(rgba, dtype=np.uint8).reshape(c.height, c.width, 4)[:, :, :3]

@@ -3,9 +3,10 @@
 Rendering is the simulation's largest cost (at 224 px both cameras take about 28 ms of a 33 ms
 control period) and PyBullet holds the GIL while it renders, so a thread cannot overlap it.
 The worker holds a mirror of the world: the same WorldConfig, reset with the same seed and
-scene, so it has the same bodies, shapes and colours. For each frame it takes every body's base
-pose and joint positions, copied exactly, and renders, so its images equal in-process rendering
-bit for bit (tests/test_render_worker.py). Only the teleop window uses it: headless collection
+scene, so it has the same bodies, shapes, colours and cell looks. For each frame it takes every
+body's base pose and joint positions, copied exactly (those of the capture the world's frame
+clock delivers, where the cell delays frames), and renders; the world adds the cell's noise. Its
+images equal in-process rendering bit for bit (tests/test_render_worker.py). Only the teleop window uses it: headless collection
 and rollouts already fill the cores with one episode per worker process.
 """
 
@@ -45,7 +46,7 @@ def _serve(conn, config, sensors, cameras) -> None:
     from .world import World
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)        # Ctrl-C is the session's; it closes this process
-    world = World(dataclasses.replace(config, gui=False), sensors)
+    world = World(dataclasses.replace(config, gui=False), sensors, mirror=True)
     cams = {name: world.cameras[name] for name in cameras}
     try:
         while True:
@@ -94,7 +95,7 @@ class RenderWorker:
     def submit(self, world) -> None:
         if self.pending >= self.DEPTH:
             raise RuntimeError(f"RenderWorker.submit: {self.pending} frames not collected")
-        self._send(("render", snapshot(world)))
+        self._send(("render", world.frame_snapshot()))
         self.pending += 1
 
     def result(self) -> dict[str, np.ndarray]:

@@ -15,6 +15,7 @@ taken since the previous observation; `sensor_history(name, L)` gives the latest
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Sequence, Union
@@ -25,7 +26,9 @@ from ..utils.errors import WorkbenchError
 from ..utils.paths import DEFAULT_URDF
 from .bullet import pb
 from .cameras import Camera, CameraConfig, default_cameras
+from .cell import CLEAN_TABLE_COLOR, CellDraw, FrameClock, add_noise
 from .kinematics import rotvec_to_matrix, solve_ik, tool_pose
+from .render_worker import apply_snapshot, snapshot
 from .robot import Robot
 from .sensors import SampleBuffer, SensorModality, default_sensors
 
@@ -103,11 +106,20 @@ class Observation:
     joint_velocities: np.ndarray
     images: dict[str, np.ndarray]               # camera name -> HxWx3 uint8
     samples: dict[str, tuple[np.ndarray, np.ndarray]]   # modality -> (times [n], counts [n, C]) since last obs
+    frame_step: int = 0                         # the control step whose capture the images show (latency, drops)
 
 
 class World:
-    def __init__(self, config: WorldConfig | None = None, sensors: Sequence[SensorModality] | None = None):
+    """`mirror`: a world that only renders snapshots of another (its cameras' delayed frames, or
+    the render worker's); it applies a cell's looks but keeps no frame clock of its own."""
+
+    def __init__(self, config: WorldConfig | None = None, sensors: Sequence[SensorModality] | None = None,
+                 mirror: bool = False):
         self.config = config or WorldConfig()
+        self.is_mirror = mirror
+        self.cell = CellDraw()
+        self._mirror: World | None = None
+        self._clock: FrameClock | None = None
         c = self.config
         self.client = pb.connect(pb.GUI if c.gui else pb.DIRECT)
         self.sensors = list(default_sensors() if sensors is None else sensors)
@@ -130,8 +142,10 @@ class World:
                                      deterministicOverlappingPairs=1, physicsClientId=cl)
         pb.setGravity(0, 0, -9.81, physicsClientId=cl)
         self._reflectivity = {}
-        self.table = self.add_box((0.8, 0.8, 0.025), (0.3, 0.0, TABLE_TOP - 0.025), mass=0.0, color=(0.55, 0.45, 0.35, 1),
+        self.seed = seed
+        self.table = self.add_box((0.8, 0.8, 0.025), (0.3, 0.0, TABLE_TOP - 0.025), mass=0.0, color=CLEAN_TABLE_COLOR,
                                   reflectivity=c.table_reflectivity, friction=0.6)
+        self.apply_cell(CellDraw())
         self.objects: dict[str, int] = {}     # task objects by name, filled by the scene builder
         self.robot = Robot(cl, c.urdf)
         self._reflectivity[self.robot.id] = c.robot_reflectivity
@@ -154,6 +168,7 @@ class World:
             b.clear()
         self._pending = {s.name: 0 for s in self.sensors}
         self._sample()
+        self._start_frame_clock(seed, scene)
         return self.observe()
 
     def step(self, command: Command, render: bool = True) -> Observation:
@@ -184,6 +199,7 @@ class World:
 
     # --- observation ----------------------------------------------------------------------
     def observe(self, render: bool = True) -> Observation:
+        frame = self._tick_frames()
         samples = {}
         for name, buf in self.buffers.items():
             n = self._pending[name]
@@ -192,13 +208,63 @@ class World:
         return Observation(
             step=self.step_index, time=self.time, state=self.robot.state_vector(),
             joints=self.robot.joint_positions(), joint_velocities=self.robot.joint_velocities(),
-            images={name: cam.render(self) for name, cam in self.cameras.items()} if render else {},
-            samples=samples)
+            images={name: self.render(name) for name in self.cameras} if render else {},
+            samples=samples, frame_step=frame)
 
     def render(self, camera: str) -> np.ndarray:
+        """The image `camera` delivers at the current step: the capture the frame clock names,
+        with the cell's noise."""
         if camera not in self.cameras:
             raise WorkbenchError(f"unknown camera {camera!r}; expected one of: {', '.join(self.cameras) or '(none)'}")
-        return self.cameras[camera].render(self)
+        if self._clock is None:
+            return self.finish_image(camera, self.cameras[camera].render(self), self.step_index)
+        frame = self._frame
+        if self._mirror_frame != frame:
+            apply_snapshot(self._mirror, self._snapshots[frame])
+            self._mirror_frame = frame
+        return self.finish_image(camera, self._mirror.cameras[camera].render(self._mirror), frame)
+
+    def finish_image(self, camera: str, image: np.ndarray, frame_step: int) -> np.ndarray:
+        """The cell's sensor noise on a rendered capture (none in a clean cell)."""
+        if not self.cell.image_noise:
+            return image
+        return add_noise(image, self.cell.image_noise, (abs(self.seed), frame_step, list(self.cameras).index(camera)))
+
+    def frame_snapshot(self) -> list[tuple]:
+        """What the cameras show at the current step, for a render worker to draw."""
+        return snapshot(self) if self._clock is None else self._snapshots[self._frame]
+
+    # --- the cell -------------------------------------------------------------------------
+    def apply_cell(self, cell: CellDraw) -> None:
+        """This episode's cell (a task's scene builder calls it): light, camera pose, table
+        colour now; latency and drops once the scene has settled (`reset`)."""
+        self.cell = cell
+        for cam in self.cameras.values():
+            cam.place(cell.eye_offset, cell.target_offset, cell.light)
+        pb.changeVisualShape(self.table, -1, rgbaColor=list(cell.table_color or CLEAN_TABLE_COLOR),
+                             physicsClientId=self.client)
+
+    def _start_frame_clock(self, seed: int, scene) -> None:
+        self._clock = None
+        if self.is_mirror or not self.cell.delays_frames or not self.cameras:
+            return
+        if self._mirror is None:
+            self._mirror = World(dataclasses.replace(self.config, gui=False), sensors=[], mirror=True)
+        self._mirror.reset(seed, scene)
+        rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(3,)))
+        self._clock = FrameClock(self.cell.latency, self.cell.frame_drop, rng)
+        self._snapshots, self._frame, self._mirror_frame = {}, 0, None
+
+    def _tick_frames(self) -> int:
+        """Once per control step: the step whose capture the cameras deliver now."""
+        if self._clock is None:
+            return self.step_index
+        if len(self._clock.kept) == self.step_index:
+            self._snapshots[self.step_index] = snapshot(self)
+            self._frame = self._clock.tick()
+            for old in [k for k in self._snapshots if k < self._frame]:
+                del self._snapshots[old]
+        return self._frame
 
     def sensor_history(self, modality: str, length: int | None = None) -> np.ndarray:
         """The latest L samples of a modality ending at the current step, [L, C] uint16."""
@@ -333,6 +399,8 @@ class World:
         return out
 
     def close(self) -> None:
+        if self._mirror is not None:
+            self._mirror.close()
         if pb.isConnected(self.client):
             pb.disconnect(self.client)
 

@@ -3,6 +3,12 @@
 Numbers live in `tasks/<name>.toml` (dimensions, masses, friction, reflectivity, placement
 region, thresholds, expert timing); the behaviour lives in one small class per task kind.
 Tasks cost N, methods cost M: nothing outside this package knows which task is running.
+
+A task file may also carry the realism of a real cell, each a mechanism of its own that every
+task kind takes: `[vary]` (any of the config's numbers and colours drawn per episode,
+`variation.py`), `[cell]` (cameras, light and table, `sim/cell.py`) and `hold_s` (success needs
+the predicate to have held that long: a grasp that slips fails). A realistic variant is a task
+file of its own (`pick_cup_real`), so the clean scene keeps its name and its results.
 """
 
 from __future__ import annotations
@@ -14,10 +20,14 @@ from pathlib import Path
 
 import numpy as np
 
+from typing import Annotated
+
 from ..devices.scripted import ScriptedExpert
-from ..sim.world import World
-from ..utils.config import IntSpan, Span, from_dict
+from ..sim.cell import CellConfig
+from ..sim.world import World, WorldConfig
+from ..utils.config import IntSpan, Span, Within, from_dict
 from ..utils.errors import WorkbenchError
+from .variation import Variation
 
 # Keep-out disc around the robot base (m, world frame): objects never start there.
 ROBOT_KEEPOUT = 0.20
@@ -66,6 +76,7 @@ class TaskMeta:
     title: str
     summary: str
     time_limit_s: float
+    hold_s: Annotated[float, Within(0.0, 60.0)] = 0.0     # success must have held this long (s)
 
     def __post_init__(self):
         if self.time_limit_s <= 0:
@@ -86,7 +97,8 @@ def quat_yaw(q) -> float:
 
 class Task(abc.ABC):
     """A task built from its TOML file. Subclasses set `Config` (a dataclass) and implement
-    `build`, `success` and `plan`."""
+    `place`, `success` and `plan`, reading `self.config`: the current episode's (drawn by
+    `build` from `file_config` and the `[vary]` table)."""
 
     Config: type
 
@@ -95,11 +107,41 @@ class Task(abc.ABC):
         self.path = path
         meta = from_dict(TaskMeta, {k: data.pop(k) for k in META_KEYS if k in data}, str(path))
         self.title, self.summary, self.time_limit_s = meta.title, meta.summary, meta.time_limit_s
-        self.config = from_dict(self.Config, data, str(path))
+        self.hold_s = meta.hold_s
+        vary, cell = data.pop("vary", None), data.pop("cell", None)
+        self.file_config = self.config = from_dict(self.Config, data, str(path))
+        for key, table in (("vary", vary), ("cell", cell)):
+            if table is not None and not isinstance(table, dict):
+                raise WorkbenchError(f"{path}: {key}: expected a table, got {type(table).__name__} {table!r}")
+        self.variation = Variation(vary, self.file_config, str(path)) if vary else None
+        self.cell = from_dict(CellConfig, cell, str(path), "cell") if cell is not None else None
+        steps = self.max_steps(WorldConfig.control_hz)
+        if self.cell is not None and self.cell.camera_latency[1] >= steps:
+            raise WorkbenchError(f"{path}: cell.camera_latency: expected control steps in [0, {steps - 1}] (the "
+                                 f"episode is {steps} steps at {WorldConfig.control_hz} Hz), "
+                                 f"got {list(self.cell.camera_latency)}")
+        if self.hold_s >= self.time_limit_s:
+            raise WorkbenchError(f"{path}: hold_s: expected less than time_limit_s ({self.time_limit_s:g}), "
+                                 f"got {self.hold_s:g}")
+        self.drawn: dict = {}
+
+    @property
+    def realistic(self) -> bool:
+        """Whether the file adds any of a real cell's realism to the clean scene."""
+        return bool(self.variation or self.cell or self.hold_s)
 
     # --- scene ------------------------------------------------------------------------------
-    @abc.abstractmethod
     def build(self, world: World, rng: np.random.Generator) -> None:
+        """Draw this episode's config, place the objects, then draw the cell (in that order, so
+        a file without `[vary]` and `[cell]` draws exactly what it always drew)."""
+        self.config, self.drawn = (self.variation.draw(self.file_config, rng) if self.variation
+                                   else (self.file_config, {}))
+        self.place(world, rng)
+        if self.cell is not None:
+            world.apply_cell(self.cell.draw(rng))
+
+    @abc.abstractmethod
+    def place(self, world: World, rng: np.random.Generator) -> None:
         """Add the task's objects (registered in `world.objects` by name) at randomised poses."""
 
     def place_apart(self, rng: np.random.Generator, regions: dict[str, Region], radii: dict[str, float],
@@ -135,6 +177,12 @@ class Task(abc.ABC):
 
     def max_steps(self, control_hz: int) -> int:
         return int(round(self.time_limit_s * control_hz))
+
+    def describe_variant(self, world: World) -> dict | None:
+        """What this episode drew, for the episode record (None for a clean scene)."""
+        if not self.realistic:
+            return None
+        return {"hold_s": self.hold_s, "vary": dict(self.drawn), "cell": world.cell.describe()}
 
     def describe_objects(self, world: World) -> dict:
         """Initial object poses for the episode record."""

@@ -60,7 +60,7 @@ class MovePenConfig:
 class MovePenTask(Task):
     Config = MovePenConfig
 
-    def build(self, world, rng):
+    def place(self, world, rng):
         c = self.config
         poses = self.place_apart(rng, {"pen": c.pen_region, "container": c.container_region},
                                  {"pen": c.pen.length / 2, "container": c.container.footprint_radius})

@@ -16,7 +16,7 @@ FOOT_GAP = 0.002     # m between the table and a cup's wall boxes (inside its 8 
 
 
 def cup(world: World, x: float, y: float, yaw: float, radius: float, height: float, wall: float, mass: float,
-        color, reflectivity: float, friction: float, segments: int = 16) -> int:
+        color, reflectivity: float, friction: float, segments: int = 16, z: float = 0.0) -> int:
     """A hollow cylinder with a bottom: a ring of wall boxes standing on a disc.
 
     The cup stands on the disc alone, as a real cup on its foot: the walls start `FOOT_GAP` above
@@ -30,17 +30,23 @@ def cup(world: World, x: float, y: float, yaw: float, radius: float, height: flo
         a = 2 * math.pi * k / segments
         parts.append(Part("box", (wall / 2, half_t, half_h), (r_c * math.cos(a), r_c * math.sin(a), FOOT_GAP + half_h),
                           yaw_quat(a)))
-    return world.add_body(parts, (x, y, 0.0), yaw_quat(yaw), mass=mass, color=color,
+    return world.add_body(parts, (x, y, z), yaw_quat(yaw), mass=mass, color=color,
                           reflectivity=reflectivity, friction=friction)
 
 
 def block(world: World, x: float, y: float, yaw: float, size, mass: float, color, reflectivity: float,
-          friction: float, stiffness: float | None = None, damping: float | None = None) -> int:
-    """A box of full size (sx, sy, sz) resting on the table; stiffness makes it compliant (a sponge)."""
+          friction: float, stiffness: float | None = None, damping: float | None = None, z: float = 0.0) -> int:
+    """A box of full size (sx, sy, sz) resting on the table (or at `z`); stiffness makes it compliant (a sponge)."""
     sx, sy, sz = size
-    return world.add_body([Part("box", (sx / 2, sy / 2, sz / 2), (0.0, 0.0, sz / 2))], (x, y, 0.0), yaw_quat(yaw),
+    return world.add_body([Part("box", (sx / 2, sy / 2, sz / 2), (0.0, 0.0, sz / 2))], (x, y, z), yaw_quat(yaw),
                           mass=mass, color=color, reflectivity=reflectivity, friction=friction,
                           contact_stiffness=stiffness, contact_damping=damping)
+
+
+def coaster(world: World, x: float, y: float, radius: float, height: float, color, reflectivity: float) -> int:
+    """A static disc on the table that an object stands on, so its height varies per episode."""
+    return world.add_body([Part("cylinder", (radius, height), (0.0, 0.0, height / 2))], (x, y, 0.0), mass=0.0,
+                          color=color, reflectivity=reflectivity, friction=0.8)
 
 
 def rod(world: World, x: float, y: float, yaw: float, radius: float, length: float, mass: float, color,

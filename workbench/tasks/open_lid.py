@@ -41,7 +41,7 @@ class OpenLidConfig:
 class OpenLidTask(Task):
     Config = OpenLidConfig
 
-    def build(self, world, rng):
+    def place(self, world, rng):
         c = self.config
         x, y, yaw = self.place_apart(rng, {"container": c.region}, {"container": c.container.footprint_radius})["container"]
         k, lid = c.container, c.lid

@@ -7,7 +7,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..devices.scripted import Grip, Move, Wait, grasp_yaw
-from ..utils.config import Colour, Unit
+from typing import Annotated
+
+from ..utils.config import Colour, Unit, Within
 from .base import ExpertTiming, Region, Task, quat_yaw
 from . import objects
 
@@ -46,21 +48,28 @@ class PickConfig:
     object: PickObject
     lift: float = 0.10                  # m the object must rise above its start
     expert: ExpertTiming = field(default_factory=ExpertTiming)
+    riser: Annotated[float, Within(0.0, 0.2)] = 0.0   # m: height of a coaster the object stands on (vary it)
+    riser_color: Colour = (0.62, 0.48, 0.33, 1.0)     # cork
+    riser_reflectivity: Unit = 0.4
 
 
 class PickTask(Task):
     Config = PickConfig
 
-    def build(self, world, rng):
+    def place(self, world, rng):
         c = self.config
         pose = self.place_apart(rng, {"object": c.region}, {"object": c.object.footprint_radius})["object"]
         o = c.object
+        if c.riser > 0:
+            world.objects["riser"] = objects.coaster(world, pose[0], pose[1], o.footprint_radius + 0.015, c.riser,
+                                                     c.riser_color, c.riser_reflectivity)
         if o.shape == "cup":
             radius, height, wall = o.size
-            body = objects.cup(world, *pose, radius, height, wall, o.mass, o.color, o.reflectivity, o.friction)
+            body = objects.cup(world, *pose, radius, height, wall, o.mass, o.color, o.reflectivity, o.friction,
+                               z=c.riser)
         else:
             body = objects.block(world, *pose, o.size, o.mass, o.color, o.reflectivity, o.friction,
-                                 o.stiffness, o.damping)
+                                 o.stiffness, o.damping, z=c.riser)
         world.objects["object"] = body
 
     def success(self, world):
@@ -76,7 +85,7 @@ class PickTask(Task):
         else:
             sx, sy, _ = c.object.size
             yaw = grasp_yaw(quat_yaw(orn) + (0.0 if sx >= sy else np.pi / 2))
-        grasp = np.array([pos[0], pos[1], c.object.grasp_height]) + rng.uniform(-1, 1, 3) * e["offset"]
+        grasp = np.array([pos[0], pos[1], c.riser + c.object.grasp_height]) + rng.uniform(-1, 1, 3) * e["offset"]
         above = grasp + [0.0, 0.0, e["approach_height"]]
         lifted = grasp + [0.0, 0.0, c.lift + 0.05]
         return [

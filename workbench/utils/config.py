@@ -2,7 +2,7 @@
 
 `from_dict(Cls, data, source)` fills a (possibly nested) dataclass from a dict: unknown keys,
 missing required keys and wrong types are errors; a field annotated with a constraint
-(`Colour`, `Span`, `IntSpan`, or `Annotated[T, Within(lo, hi)]`) is checked where it is read, so
+(`Colour`, `ColourSpan`, `Span`, `IntSpan`, or `Annotated[T, Within(lo, hi)]`) is checked where it is read, so
 its error names the key and the expected range; what involves several fields is checked by the
 dataclass' `__post_init__`, whose ValueError is re-raised with the location.
 """
@@ -43,10 +43,22 @@ class Ordered:
         return None if value[0] <= value[1] else f"expected [low, high] with low <= high, got {_show(value)} (empty)"
 
 
+@dataclasses.dataclass(frozen=True)
+class ChannelsOrdered:
+    """A [low, high] pair of colours, every channel of low at most high's."""
+
+    def problem(self, value) -> str | None:
+        lo, hi = value
+        if all(a <= b for a, b in zip(lo, hi)):
+            return None
+        return f"expected [low, high] colours with every channel of low <= high's, got [{_show(lo)}, {_show(hi)}]"
+
+
 Colour = Annotated[tuple[float, float, float, float], Within(0.0, 1.0)]     # RGBA
 Unit = Annotated[float, Within(0.0, 1.0)]                                     # a fraction, e.g. reflectivity
 Span = Annotated[tuple[float, float], Ordered()]                              # uniform draw from [low, high]
 IntSpan = Annotated[tuple[int, int], Ordered()]
+ColourSpan = Annotated[tuple[Colour, Colour], ChannelsOrdered()]             # a shade between low and high
 
 
 def _show(value) -> str:
@@ -100,6 +112,11 @@ def _convert(tp: Any, value: Any, source: str, key: str) -> Any:
             raise WorkbenchError(f"{where}: expected true or false, got {_describe(value)}")
         return value
     return value
+
+
+def read_value(tp: Any, value: Any, source: str, key: str) -> Any:
+    """One value read as a field of type `tp` would be (its constraints checked)."""
+    return _convert(tp, value, source, key)
 
 
 def from_dict(cls: type[T], data: dict, source: str, prefix: str = "") -> T:

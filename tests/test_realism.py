@@ -1,0 +1,158 @@
+"""A real cell's realism in task files: `[vary]`, `[cell]` and `hold_s`; each checked on its own."""
+
+import re
+
+import numpy as np
+import pytest
+
+from workbench.record.collect import make_world, record_episode
+from workbench.record.episode import EpisodeLoop, run_episode
+from workbench.sim.cell import FrameClock
+from workbench.tasks import load_task, load_task_file
+from workbench.utils.errors import WorkbenchError
+from workbench.utils.paths import TASKS_DIR
+
+BASE = (TASKS_DIR / "pick_cup.toml").read_text()
+
+
+def _task(tmp_path, extra: str, name: str = "variant", base: str = BASE):
+    path = tmp_path / f"{name}.toml"
+    path.write_text(base + "\n" + extra)
+    return load_task_file(path)
+
+
+def test_vary_draws_each_setting_in_its_range_per_episode_and_seed(world, tmp_path):
+    task = _task(tmp_path, '[vary]\n"object.size.0" = [0.034, 0.046]\n"object.mass" = [0.15, 0.40]\n'
+                           '"riser" = [0.01, 0.04]\n"object.color" = [[0.4, 0.3, 0.2, 1], [0.9, 0.9, 0.9, 1]]\n')
+    drawn = []
+    for seed in (1, 1, 2):
+        world.reset(seed, task.build)
+        drawn.append(dict(task.drawn))
+        radius, _, _ = task.config.object.size
+        assert 0.034 <= radius <= 0.046 and 0.15 <= task.config.object.mass <= 0.40
+        assert task.config.object.size == (radius, 0.100, 0.006)           # the other elements as in the file
+        # the cup stands on the drawn coaster
+        assert world.initial_poses["object"][0][2] == pytest.approx(task.config.riser, abs=0.002)
+        lo, hi = np.array([0.4, 0.3, 0.2, 1]), np.array([0.9, 0.9, 0.9, 1])
+        shade = (np.array(task.config.object.color) - lo) / np.where(hi > lo, hi - lo, 1)
+        assert np.allclose(shade[:3], shade[0])                          # one shade between the two colours
+    assert drawn[0] == drawn[1] != drawn[2]
+    assert task.file_config.object.mass == 0.15                          # the file's own config is kept
+    assert load_task("pick_cup").variation is None and not load_task("pick_cup").realistic
+
+
+def test_a_clean_scene_is_what_it_was(world):
+    """pick_cup draws nothing more than before: its episode is the committed one's (regression bag
+    figures would change otherwise); here: the expert's outcome and length on seed 1."""
+    result = run_episode(world, load_task("pick_cup"), seed=1)
+    assert (result.success, result.steps, result.success_step) == (True, 384, 301)
+
+
+@pytest.mark.parametrize("extra, message", [
+    ('[vary]\n"object.mass" = [0.4, 0.1]\n', "vary.object.mass: expected [low, high] with low <= high"),
+    ('[vary]\n"object.mass" = [-0.1, 0.2]\n', "vary.object.mass: at -0.1: mass must be positive"),
+    ('[vary]\n"object.reflectivity" = [0.5, 1.5]\n', "vary.object.reflectivity: expected a value in [0, 1], got 1.5"),
+    ('[vary]\n"object.color" = [[0, 0, 0, 1], [1.2, 1, 1, 1]]\n', "vary.object.color[1]: expected values in [0, 1]"),
+    ('[vary]\n"object.color" = [[0.9, 0, 0, 1], [0.1, 1, 1, 1]]\n', "every channel of low <= high's"),
+    ('[vary]\n"object.weight" = [0.1, 0.2]\n', "vary.object.weight: no setting 'weight' to vary"),
+    ('[vary]\n"object.size.5" = [0.1, 0.2]\n', "vary.object.size.5: size has no element 5"),
+    ('[vary]\n"object.shape" = [0.1, 0.2]\n', "only numbers and colours can vary"),
+    ("[cell]\ncamera_latency = [4, 2]\n", "cell.camera_latency: expected [low, high] with low <= high"),
+    ("[cell]\ncamera_latency = [2, 900]\n", "cell.camera_latency: expected control steps in [0, 749] (the episode "
+                                            "is 750 steps at 30 Hz), got [2, 900]"),
+    ("[cell]\nframe_drop = 1.5\n", "cell.frame_drop: expected a value in [0, 1], got 1.5"),
+    ("[cell]\ntable_color = [[0.5, 0.4, 0.3, 1], [0.6, 0.5, 1.4, 1]]\n", "cell.table_color[1]: expected values in [0, 1]"),
+    ("[cell]\nlight_ambient = [0.5, 3]\n", "light_ambient: expected [low, high] within [0, 2]"),
+    ("[cell]\nexposure = 2\n", "cell: unknown key 'exposure'"),
+])
+def test_bad_realism_settings_name_the_file_key_and_expected_range(tmp_path, extra, message):
+    with pytest.raises(WorkbenchError, match=re.escape(message)) as e:
+        _task(tmp_path, extra, "broken")
+    assert str(tmp_path / "broken.toml") in str(e.value)
+
+
+def test_hold_longer_than_the_episode_is_refused(tmp_path):
+    with pytest.raises(WorkbenchError, match=re.escape("hold_s: expected less than time_limit_s (25), got 30")):
+        _task(tmp_path, "", "broken", BASE.replace("time_limit_s = 25.0", "time_limit_s = 25.0\nhold_s = 30.0"))
+
+
+def test_frame_clock_delivers_the_newest_kept_capture_at_least_latency_old():
+    clock = FrameClock(2, 0.0, np.random.default_rng(0))
+    assert [clock.tick() for _ in range(6)] == [0, 0, 0, 1, 2, 3]
+    clock = FrameClock(1, 0.5, np.random.default_rng(0))
+    frames = [clock.tick() for _ in range(200)]
+    assert all(b >= a for a, b in zip(frames, frames[1:])) and all(f <= max(t - 1, 0) for t, f in enumerate(frames))
+    kept = [t for t, k in enumerate(clock.kept) if k]
+    assert set(frames[1:]) <= set(kept) and 60 < len(kept) < 140
+
+
+def _images(task, seed, steps, render_at=None):
+    world = make_world(32)
+    try:
+        loop = EpisodeLoop(world, task, seed, render_all=render_at is None)
+        out = {}
+        for t in range(steps):
+            if render_at is not None and t in render_at:
+                loop.obs.images = {c: world.render(c) for c in world.cameras}   # what a reading device triggers
+            obs, _ = loop.step()
+            if obs.images:
+                out[t] = (obs.frame_step, obs.images)
+        return out, world.cell
+    finally:
+        world.close()
+
+
+def test_latency_delivers_the_capture_of_latency_steps_before(tmp_path):
+    clean, _ = _images(load_task("pick_cup"), 4, 60)
+    late, cell = _images(_task(tmp_path, "[cell]\ncamera_latency = [3, 3]\n"), 4, 60)
+    assert cell.latency == 3
+    for t in range(60):
+        frame, images = late[t]
+        assert frame == max(t - 3, 0)
+        for cam in images:
+            assert np.array_equal(images[cam], clean[frame][1][cam]), (t, cam)
+    assert not np.array_equal(late[40][1]["hand"], clean[40][1]["hand"])     # the arm moves meanwhile
+
+
+def test_delayed_noisy_frames_do_not_depend_on_when_they_are_rendered(tmp_path):
+    """A rollout renders only when the policy reads; a recording renders every step: same images."""
+    task = _task(tmp_path, "[cell]\ncamera_latency = [2, 4]\nframe_drop = 0.3\nimage_noise = 3.0\n"
+                           "front_jitter = 0.01\nlight_azimuth = [0, 3]\nlight_specular = [0.1, 0.5]\n"
+                           "table_color = [[0.45, 0.36, 0.27, 1.0], [0.65, 0.55, 0.45, 1.0]]\n")
+    every, _ = _images(task, 7, 50)
+    some, _ = _images(task, 7, 50, render_at={8, 16, 17, 33})
+    assert set(some) == {0, 8, 16, 17, 33}            # the reset's observation always renders
+    for t, (frame, images) in some.items():
+        assert frame == every[t][0]
+        for cam in images:
+            assert np.array_equal(images[cam], every[t][1][cam]), (t, cam)
+    frames = [every[t][0] for t in range(50)]
+    assert len(set(frames)) < 45 and any(b == a for a, b in zip(frames, frames[1:]))   # drops repeat a frame
+    again, _ = _images(task, 7, 50)
+    assert all(np.array_equal(again[t][1]["front"], every[t][1]["front"]) for t in range(50))
+
+
+def test_noise_has_the_set_spread(tmp_path):
+    clean, _ = _images(load_task("pick_cup"), 2, 3)
+    noisy, _ = _images(_task(tmp_path, "[cell]\nimage_noise = 4.0\n"), 2, 3)
+    diff = noisy[1][1]["front"].astype(float) - clean[1][1]["front"]
+    assert 3.5 < diff.std() < 4.5 and abs(diff.mean()) < 0.5
+
+
+def test_hold_s_fails_a_grasp_that_was_not_held_long_enough(world, tmp_path):
+    short = BASE.replace("time_limit_s = 25.0", "time_limit_s = 25.0\nhold_s = 3.0") + "hold_steps = [20, 20]\n"
+    assert not run_episode(world, _task(tmp_path, "", "short", short), seed=1).success
+    held = BASE.replace("time_limit_s = 25.0", "time_limit_s = 25.0\nhold_s = 1.0") + "hold_steps = [45, 45]\n"
+    assert run_episode(world, _task(tmp_path, "", "held", held), seed=1).success
+
+
+def test_the_episode_record_names_the_variant_and_what_it_drew(world, tmp_path):
+    task = load_task("pick_cup_real")
+    record, result = record_episode(world, task, 0, tmp_path / "ep", "jpeg")
+    assert record["task"] == "pick_cup_real" and result.success
+    variant = record["variant"]
+    assert variant["hold_s"] == 2.0 and set(variant["vary"]) == set(task.variation and
+                                                                    [e.key for e in task.variation.entries])
+    assert 2 <= variant["cell"]["camera_latency_steps"] <= 4
+    clean, _ = record_episode(world, load_task("pick_cup"), 0, tmp_path / "clean", "jpeg")
+    assert "variant" not in clean

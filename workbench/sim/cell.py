@@ -1,0 +1,124 @@
+"""What a real cell adds to the clean scene, as a task file's `[cell]` table sets it.
+
+    capture ─► latency (2-4 control steps, as USB cameras deliver) ─► drops (the previous frame
+             again) ─► sensor noise ─► the observation's image
+    per episode: the fixed camera's pose jitter, the light, the table's colour
+
+Without the table every setting keeps the clean cell's value and nothing is drawn, so clean
+scenes stay bit for bit what they were. The fingertip sensors are not touched here: they keep
+their 100 Hz and their own noise model (`sensors.py`). Each setting's real-world counterpart and
+the source of its magnitude are stated where a task file sets it and in the README.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Annotated
+
+import numpy as np
+
+from ..utils.config import ColourSpan, IntSpan, Span, Unit, Within
+
+# TinyRenderer's defaults, which the clean cell renders with.
+CLEAN_LIGHT = {"lightDirection": (0.4, -0.3, 1.0)}
+CLEAN_TABLE_COLOR = (0.55, 0.45, 0.35, 1.0)
+
+
+@dataclass
+class CellConfig:
+    camera_latency: IntSpan = (0, 0)              # control steps from a frame's capture to its delivery
+    frame_drop: Unit = 0.0                        # chance that a capture is lost: the previous one comes again
+    image_noise: Annotated[float, Within(0.0, 50.0)] = 0.0        # σ of the pixel noise, in 8-bit levels
+    front_jitter: Annotated[float, Within(0.0, 0.1)] = 0.0        # m, uniform per axis on the fixed camera's eye and target
+    light_azimuth: Span | None = None             # rad about z of the light's direction
+    light_elevation: Annotated[tuple[float, float], Within(0.05, 1.5708)] | None = None   # rad above the table
+    light_ambient: Span | None = None             # TinyRenderer coefficients (clean: 0.6, 0.35, 0.05)
+    light_diffuse: Span | None = None
+    light_specular: Span | None = None            # glare on the objects
+    table_color: ColourSpan | None = None
+
+    def __post_init__(self):
+        if self.camera_latency[0] < 0:
+            raise ValueError(f"camera_latency: expected control steps >= 0, got {list(self.camera_latency)}")
+        for name in ("light_ambient", "light_diffuse", "light_specular"):
+            span = getattr(self, name)
+            if span is not None and not 0.0 <= span[0] <= span[1] <= 2.0:
+                raise ValueError(f"{name}: expected [low, high] within [0, 2], got {list(span)}")
+
+    def draw(self, rng: np.random.Generator) -> "CellDraw":
+        """One episode's cell; draws only what the table sets, in a fixed order."""
+        lo, hi = self.camera_latency
+        latency = int(rng.integers(lo, hi + 1)) if hi > lo else lo
+        offsets = rng.uniform(-1, 1, (2, 3)) * self.front_jitter if self.front_jitter else np.zeros((2, 3))
+        light = None
+        if any(getattr(self, k) is not None for k in ("light_azimuth", "light_elevation", "light_ambient",
+                                                      "light_diffuse", "light_specular")):
+            az = float(rng.uniform(*self.light_azimuth)) if self.light_azimuth else math.atan2(-0.3, 0.4)
+            el = float(rng.uniform(*self.light_elevation)) if self.light_elevation else math.atan2(1.0, 0.5)
+            light = {"lightDirection": (math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el))}
+            for key, name in (("lightAmbientCoeff", "light_ambient"), ("lightDiffuseCoeff", "light_diffuse"),
+                              ("lightSpecularCoeff", "light_specular")):
+                span = getattr(self, name)
+                if span is not None:
+                    light[key] = float(rng.uniform(*span))
+        table = None
+        if self.table_color is not None:
+            u = rng.uniform()
+            table = tuple(float(a + u * (b - a)) for a, b in zip(*self.table_color))
+        return CellDraw(latency, self.frame_drop, self.image_noise, offsets[0], offsets[1], light, table)
+
+
+@dataclass
+class CellDraw:
+    """One episode's cell, as the world applies it."""
+    latency: int = 0
+    frame_drop: float = 0.0
+    image_noise: float = 0.0
+    eye_offset: np.ndarray | None = None
+    target_offset: np.ndarray | None = None
+    light: dict | None = None
+    table_color: tuple | None = None
+
+    @property
+    def delays_frames(self) -> bool:
+        return self.latency > 0 or self.frame_drop > 0
+
+    def describe(self) -> dict:
+        """For the episode record."""
+        out = {"camera_latency_steps": self.latency, "frame_drop": self.frame_drop, "image_noise": self.image_noise}
+        if self.eye_offset is not None and np.any(self.eye_offset):
+            out["front_eye_offset_m"] = [round(float(v), 5) for v in self.eye_offset]
+            out["front_target_offset_m"] = [round(float(v), 5) for v in self.target_offset]
+        if self.light is not None:
+            out["light"] = {k: [round(float(x), 4) for x in v] if isinstance(v, tuple) else round(v, 4)
+                            for k, v in self.light.items()}
+        if self.table_color is not None:
+            out["table_color"] = [round(v, 4) for v in self.table_color]
+        return out
+
+
+class FrameClock:
+    """Which capture each control step delivers: the newest one at least `latency` steps old
+    that was not dropped (step 0's capture until there is one). The drops are drawn once per
+    step, whether or not anything renders, so the frames do not depend on when images are read."""
+
+    def __init__(self, latency: int, drop: float, rng: np.random.Generator):
+        self.latency, self.drop, self.rng = latency, drop, rng
+        self.kept: list[bool] = []
+
+    def tick(self) -> int:
+        """Advance to the next step (the first call is step 0); the step whose capture it delivers."""
+        self.kept.append(bool(self.rng.random() >= self.drop) or not self.kept)
+        s = len(self.kept) - 1 - self.latency
+        while s > 0 and not self.kept[s]:
+            s -= 1
+        return max(s, 0)
+
+
+def add_noise(image: np.ndarray, sigma: float, key: tuple[int, ...]) -> np.ndarray:
+    """Gaussian pixel noise drawn from `key` (episode seed, capture step, camera), so a frame
+    gets the same noise however often it is delivered or rendered."""
+    rng = np.random.default_rng(key)
+    noisy = image.astype(np.float32) + rng.standard_normal(image.shape, dtype=np.float32) * sigma
+    return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
