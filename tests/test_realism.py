@@ -156,3 +156,13 @@ def test_the_episode_record_names_the_variant_and_what_it_drew(world, tmp_path):
     assert 2 <= variant["cell"]["camera_latency_steps"] <= 4
     clean, _ = record_episode(world, load_task("pick_cup"), 0, tmp_path / "clean", "jpeg")
     assert "variant" not in clean
+
+
+def test_a_shared_cell_is_named_and_its_errors_name_its_file(tmp_path):
+    (tmp_path / "cells").mkdir()
+    (tmp_path / "cells" / "bright.toml").write_text("light_specular = [0.2, 0.1]\n")
+    with pytest.raises(WorkbenchError, match=re.escape("no cell file")):
+        _task(tmp_path, "", "broken", 'cell = "dim"\n' + BASE)
+    with pytest.raises(WorkbenchError, match=re.escape(f"{tmp_path / 'cells' / 'bright.toml'} (the cell of")):
+        _task(tmp_path, "", "broken", 'cell = "bright"\n' + BASE)
+    assert load_task("pick_cup_real").cell.camera_latency == (2, 4)

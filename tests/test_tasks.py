@@ -16,7 +16,7 @@ from workbench.utils.errors import WorkbenchError
 from workbench.utils.paths import TASKS_DIR
 
 CLEAN = ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
-REALISTIC = ["pick_cup_real"]
+REALISTIC = ["move_pen_real", "open_lid_real", "pick_cup_real", "pick_sponge_real"]
 TASKS = sorted(CLEAN + REALISTIC)
 
 

@@ -6,7 +6,8 @@ Tasks cost N, methods cost M: nothing outside this package knows which task is r
 
 A task file may also carry the realism of a real cell, each a mechanism of its own that every
 task kind takes: `[vary]` (any of the config's numbers and colours drawn per episode,
-`variation.py`), `[cell]` (cameras, light and table, `sim/cell.py`) and `hold_s` (success needs
+`variation.py`), `[cell]` (cameras, light and table, `sim/cell.py`; or `cell = "lab"`, the shared
+`tasks/cells/lab.toml`) and `hold_s` (success needs
 the predicate to have held that long: a grasp that slips fails). A realistic variant is a task
 file of its own (`pick_cup_real`), so the clean scene keeps its name and its results.
 """
@@ -25,7 +26,7 @@ from typing import Annotated
 from ..devices.scripted import ScriptedExpert
 from ..sim.cell import CellConfig
 from ..sim.world import World, WorldConfig
-from ..utils.config import IntSpan, Span, Within, from_dict
+from ..utils.config import IntSpan, Span, Within, from_dict, load_toml
 from ..utils.errors import WorkbenchError
 from .variation import Variation
 
@@ -86,6 +87,20 @@ class TaskMeta:
 META_KEYS = tuple(TaskMeta.__dataclass_fields__)
 
 
+def load_cell(cell, path: Path) -> CellConfig:
+    """A task file's `[cell]` table, or the shared `tasks/cells/<name>.toml` that `cell = "<name>"` names."""
+    source = str(path)
+    if isinstance(cell, str):
+        cell_path = path.parent / "cells" / f"{cell}.toml"
+        if not cell_path.is_file():
+            known = ", ".join(sorted(p.stem for p in cell_path.parent.glob("*.toml"))) or "(none)"
+            raise WorkbenchError(f"{path}: cell: no cell file {cell_path}; expected one of: {known}")
+        source, cell = f"{cell_path} (the cell of {path})", load_toml(cell_path)
+    if not isinstance(cell, dict):
+        raise WorkbenchError(f"{path}: cell: expected a table or a cell's name, got {type(cell).__name__} {cell!r}")
+    return from_dict(CellConfig, cell, source, "cell")
+
+
 def yaw_quat(yaw: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
 
@@ -110,11 +125,10 @@ class Task(abc.ABC):
         self.hold_s = meta.hold_s
         vary, cell = data.pop("vary", None), data.pop("cell", None)
         self.file_config = self.config = from_dict(self.Config, data, str(path))
-        for key, table in (("vary", vary), ("cell", cell)):
-            if table is not None and not isinstance(table, dict):
-                raise WorkbenchError(f"{path}: {key}: expected a table, got {type(table).__name__} {table!r}")
+        if vary is not None and not isinstance(vary, dict):
+            raise WorkbenchError(f"{path}: vary: expected a table, got {type(vary).__name__} {vary!r}")
         self.variation = Variation(vary, self.file_config, str(path)) if vary else None
-        self.cell = from_dict(CellConfig, cell, str(path), "cell") if cell is not None else None
+        self.cell = None if cell is None else load_cell(cell, path)
         steps = self.max_steps(WorldConfig.control_hz)
         if self.cell is not None and self.cell.camera_latency[1] >= steps:
             raise WorkbenchError(f"{path}: cell.camera_latency: expected control steps in [0, {steps - 1}] (the "
