@@ -166,3 +166,14 @@ def test_a_shared_cell_is_named_and_its_errors_name_its_file(tmp_path):
     with pytest.raises(WorkbenchError, match=re.escape(f"{tmp_path / 'cells' / 'bright.toml'} (the cell of")):
         _task(tmp_path, "", "broken", 'cell = "bright"\n' + BASE)
     assert load_task("pick_cup_real").cell.camera_latency == (2, 4)
+
+
+def test_replay_png_draws_an_episode_and_refuses_a_bag_without_images(tiny_dataset, tmp_path, capsys):
+    from workbench.cli import main
+
+    assert main(["replay", str(tiny_dataset), "--episode", "1", "--png", str(tmp_path / "ep.png")]) == 0
+    assert (tmp_path / "ep.png").stat().st_size > 10_000
+    assert main(["collect", "--task", "pick_cup", "--episodes", "1", "--device", "scripted", "--headless",
+                 "--no-cameras", "--out", str(tmp_path / "blind")]) == 0
+    assert main(["replay", str(tmp_path / "blind"), "--png", str(tmp_path / "b.png")]) == 2
+    assert "holds no camera images" in capsys.readouterr().err

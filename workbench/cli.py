@@ -92,6 +92,16 @@ def _cmd_replay(args) -> int:
     from .data.replay import replay
     from .utils.display import require_viewer
 
+    if args.png is not None:
+        from .data.dataset import find_bags, load_dataset
+        from .data.figure import episode_figure
+
+        bags = find_bags(Path(args.dir))
+        k = args.episode or 0
+        if not 0 <= k < len(bags):
+            raise WorkbenchError(f"--episode {k} out of range: {args.dir} holds episodes 0..{len(bags) - 1}")
+        print(episode_figure(load_dataset(bags[k], images=True).episodes[0], args.png))
+        return 0
     if args.rerun_save is None:
         require_viewer()
     replay(Path(args.dir), episode=args.episode, spawn=args.rerun_save is None, save=args.rerun_save)
@@ -308,6 +318,9 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--episode", type=int_range(0), help="episode index (default: all)")
     replay.add_argument("--rerun-save", metavar="FILE.rrd", type=out_file,
                         help="write an .rrd file instead of spawning a viewer")
+    replay.add_argument("--png", metavar="FILE.png", type=out_file,
+                        help="instead of Rerun: a picture of one episode (--episode, default 0): both cameras "
+                             "1 s before contact and at contact, and the tactile and proximity traces")
     info = sub.add_parser("info", help="summary of a dataset, a folder of robot bags or one bag")
     info.add_argument("dir", type=dataset_dir, help="dataset folder, folder of rosbag2 bags, one bag, or an export")
     info.add_argument("--json", action="store_true", help="print the summary as JSON")
