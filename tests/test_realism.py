@@ -177,3 +177,39 @@ def test_replay_png_draws_an_episode_and_refuses_a_bag_without_images(tiny_datas
                  "--no-cameras", "--out", str(tmp_path / "blind")]) == 0
     assert main(["replay", str(tmp_path / "blind"), "--png", str(tmp_path / "b.png")]) == 2
     assert "holds no camera images" in capsys.readouterr().err
+
+
+def test_the_oracle_sees_the_true_object_poses_in_training_and_in_rollouts(tiny_dataset, tmp_path, capsys):
+    """Bags carry /objects/pose; the oracle policy's q_t token carries them, the same in training
+    and in a rollout; bags without them are refused for the oracle with the bag named."""
+    import json
+
+    from test_policy import TINY
+
+    from workbench.cli import main
+    from workbench.data.dataset import load_dataset
+    from workbench.devices.policy import PolicyDevice
+    from workbench.learn.train import PolicyData, load_policy, train
+
+    ds = load_dataset(tiny_dataset, image_size=16)
+    ep = ds.episodes[0]
+    assert ep.objects.shape == (ep.length, 1, 7)            # PickCup: the cup
+    train(tiny_dataset, tmp_path / "oracle", None, obs="vision+oracle", epochs=1, progress=False, overrides=TINY)
+    policy = load_policy(tmp_path / "oracle")
+    data = PolicyData.build(ds, policy.config, None)
+    assert data.state.shape[1] == 11 + 9
+    world = make_world(16)
+    try:
+        loop = EpisodeLoop(world, load_task("pick_cup"), ep.record["seed"])
+        device = PolicyDevice(policy, seed=0)
+        for t in range(5):
+            obs, _ = loop.step()
+            assert np.allclose(device._model_input(obs)["state"][0].numpy(), data.state[t], atol=1e-5)
+    finally:
+        world.close()
+    assert main(["eval", "--policy", str(tmp_path / "oracle"), "--task", "pick_cup", "--trials", "1",
+                 "--max-steps", "20", "--out", str(tmp_path / "ev")]) == 0
+    assert json.loads((tmp_path / "ev" / "eval.json").read_text())["trials"] == 1
+    ep.objects = None
+    with pytest.raises(WorkbenchError, match=re.escape(f"{ep.name}: no true object poses (/objects/pose)")):
+        PolicyData.build(ds, policy.config, None)

@@ -354,8 +354,9 @@ def build_parser() -> argparse.ArgumentParser:
     enc.add_argument("--encoders", type=run_of("pretrain"),
                      help="a `workbench pretrain` run: its sensor encoders and normaliser, fine-tuned")
     enc.add_argument("--no-encoders", action="store_true", help="randomly initialised sensor encoders")
-    tr.add_argument("--obs", choices=["vision", "vision+sensors"], default="vision+sensors",
-                    help="vision: cameras + q_t; vision+sensors: + tactile and proximity tokens (default)")
+    tr.add_argument("--obs", choices=["vision", "vision+sensors", "vision+oracle"], default="vision+sensors",
+                    help="vision: cameras + q_t; vision+sensors: + tactile and proximity tokens (default); "
+                         "vision+oracle: q_t with the true object poses (bags recorded with /objects/pose)")
     tr.add_argument("--preset", choices=["quick", "paper"], default="quick")
     tr.add_argument("--seed", type=seed_int, default=0)
     tr.add_argument("--epochs", type=int_range(1), help="override the preset's number of epochs")

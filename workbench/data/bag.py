@@ -13,7 +13,9 @@ or MCAP, wall-clock log times, other topics beside the contract's):
 - /robot_state defines the control steps and /action pairs one-to-one with it; /joint_states
   and the cameras may run at their own rates: each step takes the latest message at or before it;
 - a bag without /episode (a robot's recorder need not publish one) reads with task, seed,
-  device and success unknown (None), rates measured, no calibration.
+  device and success unknown (None), rates measured, no calibration;
+- /objects/pose (the true object poses, which only a simulator knows) is optional: without it
+  the episode has no `objects`, which only the oracle condition needs.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ TOPICS = {
     "/camera/hand/image/compressed": "sensor_msgs/msg/CompressedImage",
     "/camera/front/image/compressed": "sensor_msgs/msg/CompressedImage",
     "/episode": "std_msgs/msg/String",
+    "/objects/pose": "geometry_msgs/msg/PoseArray",     # the simulator's true object poses (the oracle's input)
 }
 SENSOR_TOPICS = {"tactile": "/fingertip/tactile", "proximity": "/fingertip/proximity"}
 CAMERA_TOPICS = {"hand": "/camera/hand/image/compressed", "front": "/camera/front/image/compressed"}
@@ -114,6 +117,13 @@ class BagWriter:
             layout=_layout("q", 8), data=np.asarray(obs.state, np.float32)))
         self._write("/action", ns, T["std_msgs/msg/Float32MultiArray"](
             layout=_layout("a", len(action)), data=np.asarray(action, np.float32)))
+        if obs.objects is not None and len(obs.objects):
+            pose = T["geometry_msgs/msg/Pose"]
+            point, quat = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"]
+            self._write("/objects/pose", ns, T["geometry_msgs/msg/PoseArray"](header=_header(ns, "world"), poses=[
+                pose(position=point(x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                     orientation=quat(x=float(p[3]), y=float(p[4]), z=float(p[5]), w=float(p[6])))
+                for p in obs.objects]))
         for cam, rgb in obs.images.items():
             self._write(CAMERA_TOPICS[cam], ns, T["sensor_msgs/msg/CompressedImage"](
                 header=_header(ns, f"{cam}_camera"), format=self.image_format,
@@ -146,6 +156,7 @@ class EpisodeData:
     image_sizes: dict[str, tuple[int, int]]        # camera -> (height, width) of its images
     images: dict[str, np.ndarray] = field(default_factory=dict)   # camera -> [T, H, W, 3] (if decoded)
     encoded: dict[str, list[bytes]] = field(default_factory=dict)  # camera -> T JPEG/PNG files (if asked)
+    objects: np.ndarray | None = None              # [T, n, 7] true object poses, where the bag has them
 
     @property
     def length(self) -> int:
@@ -304,7 +315,16 @@ def read_bag(path: Path, images: bool = True, encoded: bool = False) -> EpisodeD
                 sizes[cam] = decode_image(msgs[0][1].data).shape[:2]
         except Exception as e:   # noqa: BLE001
             raise WorkbenchError(f"{where}: {topic} holds an undecodable image ({e})") from None
+    objects = None
+    if series["/objects/pose"]:
+        msgs = series["/objects/pose"]
+        idx = _latest_at(np.array([ns for ns, _ in msgs], dtype=np.int64) - origin, step_ns)
+        poses = [[[q.position.x, q.position.y, q.position.z, q.orientation.x, q.orientation.y, q.orientation.z,
+                   q.orientation.w] for q in msgs[i][1].poses] for i in idx]
+        if len({len(p) for p in poses}) != 1:
+            raise WorkbenchError(f"{where}: /objects/pose messages hold differing numbers of poses")
+        objects = np.asarray(poses, dtype=np.float32)
     return EpisodeData(path=path, record=record, step_ns=step_ns, state=state, action=action, joints=joints,
                        joint_names=list(joint_msgs[0][1].name), sensors=sensors,
                        image_sizes={c: tuple(int(v) for v in hw) for c, hw in sizes.items()}, images=decoded,
-                       encoded=files)
+                       encoded=files, objects=objects)

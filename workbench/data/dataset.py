@@ -34,7 +34,7 @@ from ..utils.runs import MARKER as RUN_MARKER
 from .bag import CAMERA_TOPICS, EpisodeData, bag_storage, rate_hz, read_bag
 
 INDEX = "index.json"
-CACHE_VERSION = 2
+CACHE_VERSION = 3
 # Settings a folder keeps for all its episodes: a top-up must ask for the same (name as shown). A
 # folder of recorded rollouts (`eval --record`) also keeps the policy and the rollout settings.
 KEPT_SETTINGS = {"task": "task", "image_size": "--image-size", "image_format": "--image-format", "cameras": "cameras",
@@ -212,6 +212,7 @@ class Episode:
     sensors: dict[str, tuple[np.ndarray, np.ndarray]]   # modality -> (times ns [N], counts [N, C])
     images: dict[str, np.ndarray]          # camera -> [T, H, W, 3] uint8
     image_sizes: dict[str, tuple[int, int]]   # camera -> (height, width) as recorded
+    objects: np.ndarray | None = None      # [T, n, 7] true object poses (the oracle's input), where recorded
 
     @property
     def name(self) -> str:
@@ -270,7 +271,7 @@ def _load_cached(bag: Path, cache: Path, images: bool, image_size: int | None) -
                     cams = {c: z[f"image_{c}"] for c in json.loads(str(z["cameras"]))}
                     sizes = {c: tuple(hw) for c, hw in json.loads(str(z["image_sizes"])).items()}
                     return Episode(bag, json.loads(str(z["record"])), z["state"], z["action"], z["joints"],
-                                   z["step_ns"], sensors, cams, sizes)
+                                   z["step_ns"], sensors, cams, sizes, z["objects"] if "objects" in z else None)
         except Exception:   # noqa: BLE001 - a derived file: whatever is wrong with it, it is rebuilt below
             pass
     data: EpisodeData = read_bag(bag, images=images)
@@ -282,13 +283,15 @@ def _load_cached(bag: Path, cache: Path, images: bool, image_size: int | None) -
         arrays[f"sensor_t_{m}"], arrays[f"sensor_v_{m}"] = t, v
     for c, v in cams.items():
         arrays[f"image_{c}"] = v
+    if data.objects is not None:
+        arrays["objects"] = data.objects
     try:
         cache.mkdir(exist_ok=True)
         atomic_write(path, lambda tmp: _savez(tmp, arrays))
     except OSError:
         pass                # a read-only dataset or a full disk: read the bag every time instead
     return Episode(bag, data.record, data.state, data.action, data.joints, data.step_ns, data.sensors, cams,
-                   data.image_sizes)
+                   data.image_sizes, data.objects)
 
 
 def _savez(path: Path, arrays: dict) -> None:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..utils.errors import WorkbenchError
+
 STATE_REPRESENTATION = "tcp position (3), rotation 6-D: first two columns of the rotation matrix (6), fingers (2)"
 STATE_DIM = 11
 
@@ -27,6 +29,29 @@ def rotvec_to_6d(r: np.ndarray) -> np.ndarray:
                      np.stack([-ky, kx, zero], -1)], -2)
     m = np.eye(3) + s * kmat + c * (kmat @ kmat)
     return np.concatenate([m[..., :, 0], m[..., :, 1]], axis=-1)
+
+
+def object_features(poses: np.ndarray) -> np.ndarray:
+    """[..., n, 7] true object poses (position, quaternion xyzw) -> [..., 9 n] float32: position
+    and 6-D rotation per object, continuous as q_t's (the oracle condition's extra input)."""
+    poses = np.asarray(poses, dtype=np.float64)
+    x, y, z, w = (poses[..., k] for k in range(3, 7))
+    col0 = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], -1)
+    col1 = np.stack([2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)], -1)
+    out = np.concatenate([poses[..., :3], col0, col1], -1)
+    return out.reshape(*out.shape[:-2], -1).astype(np.float32)
+
+
+def policy_state(q: np.ndarray, objects: np.ndarray | None, oracle: bool, where: str) -> np.ndarray:
+    """[..., 8] q_t (and [..., n, 7] object poses) -> the policy's state input: q_t's features,
+    followed for the oracle by the true object poses' features."""
+    features = state_features(q)
+    if not oracle:
+        return features
+    if objects is None:
+        raise WorkbenchError(f"{where}: no true object poses (/objects/pose), which the oracle condition reads; "
+                             "record the demonstrations with this version of workbench")
+    return np.concatenate([features, object_features(objects)], -1)
 
 
 def state_features(q: np.ndarray) -> np.ndarray:

@@ -25,7 +25,7 @@ import torch
 
 from ..data.bag import decode_image, encode_image
 from ..data.dataset import resize_images
-from ..data.state import state_features
+from ..data.state import policy_state
 from ..learn.samples import ZERO_POINT_SAMPLES
 from ..sim.sensors import SampleBuffer
 from ..sim.world import GRIPPER_MAX, JointCommand, Observation
@@ -78,7 +78,8 @@ class PolicyDevice(Device):
         for cam in self.cfg.cameras:
             rgb = decode_image(encode_image(obs.images[cam], self.image_format))
             images[cam] = torch.from_numpy(resize_images(rgb[None], self.cfg.image_size).copy())
-        out = {"images": images, "state": torch.from_numpy(state_features(obs.state))[None],
+        state = policy_state(obs.state, obs.objects, self.cfg.uses_objects, f"step {obs.step}")
+        out = {"images": images, "state": torch.from_numpy(state)[None],
                "joints": torch.from_numpy(np.asarray(obs.joints, np.float32))[None]}
         for m in self.channels:
             h = self.buffers[m].history(self.history).astype(np.float32)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from ..tasks import task_list, task_name
 from ..utils.cliargs import MAX_WORKERS, add_ray_flag, add_rerun_flags, dataset_dir, int_range, out_dir
-from .config import ORDER, PROBE_EPISODES, TRIALS, RunConfig, RunInterrupted, parse_conditions
+from .config import EXTRA, ORDER, PROBE_EPISODES, TRIALS, RunConfig, RunInterrupted, parse_conditions
 
 
 def add_run_parser(sub) -> None:
@@ -25,7 +25,8 @@ def add_run_parser(sub) -> None:
                      help="the run's folder (created; the same command on it again resumes it)")
     run.add_argument("--preset", choices=["quick", "paper"], default="quick")
     run.add_argument("--conditions", type=parse_conditions, default=("propra",), metavar="C[,C...]",
-                     help=f"all, or comma-separated, of: {', '.join(ORDER)} (default propra)")
+                     help=f"all (the paper's five), or comma-separated, of: {', '.join(ORDER + EXTRA)} (default "
+                          "propra; oracle: the policy also sees the true object poses, an upper bound)")
     run.add_argument("--seeds", type=int_range(1), default=1,
                      help="seeds 0..N-1, each pretraining and policy (default 1; the paper: 3)")
     run.add_argument("--trials", type=int_range(1), default=TRIALS,

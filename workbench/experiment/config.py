@@ -8,6 +8,11 @@ Conditions are configs of the same stages, not code paths:
     image        vision+sensors    pretrain/image_s<seed>                   pretrain --method image
     image-pair   vision+sensors    pretrain/image-pair_s<seed>              pretrain --method image-pair
     propra       vision+sensors    pretrain/propra_s<seed>                  pretrain --method propra
+    oracle       vision+oracle     -                                        -
+
+The oracle is not the paper's: its q_t token also carries the simulator's true object poses, an
+upper bound that shows what the cameras hide (oracle >= sensors >= vision where they hide it).
+`--conditions all` runs the paper's five; name `oracle` to add it.
 
 Seeds: seed s seeds the whole row — the pretraining run whose encoders the policy fine-tunes (the
 paper's three pretraining seeds pair with its three policy seeds) and the policy's weights and
@@ -25,6 +30,7 @@ from pathlib import Path
 from ..utils.errors import WorkbenchError
 
 ORDER = ("vision", "none", "image", "image-pair", "propra")      # the paper's order, tables and plots
+EXTRA = ("oracle",)                                              # ours, after the paper's
 TRIALS = 100             # per policy: a 20-point paired difference (80 % vs 60 %) resolved with 80 % power
 PROBE_EPISODES = 20      # held-out demonstrations the probes are fitted and scored on
 
@@ -42,6 +48,7 @@ CONDITIONS = {
     "image": Condition("vision+sensors", "image", "Image anchor"),
     "image-pair": Condition("vision+sensors", "image-pair", "Image anchor + pair"),
     "propra": Condition("vision+sensors", "propra", "PROPRA"),
+    "oracle": Condition("vision+oracle", None, "Oracle (vision + true object poses)"),
 }
 
 
@@ -54,7 +61,8 @@ def parse_conditions(text: str) -> tuple[str, ...]:
     unknown = [n for n in names if n not in CONDITIONS]
     if unknown or not names:
         what = f"unknown condition {unknown[0]!r}" if unknown else "no condition given"
-        raise argparse.ArgumentTypeError(f"{what}; expected all or a comma-separated list of: {', '.join(ORDER)}")
+        raise argparse.ArgumentTypeError(f"{what}; expected all or a comma-separated list of: "
+                                         f"{', '.join(ORDER + EXTRA)}")
     return tuple(dict.fromkeys(names))
 
 
@@ -86,7 +94,7 @@ class RunConfig:
         unknown = [c for c in self.conditions if c not in CONDITIONS]
         if unknown:
             raise WorkbenchError(f"--conditions: unknown condition {unknown[0]!r}; expected a comma-separated list "
-                                 f"of: {', '.join(ORDER)}")
+                                 f"of: {', '.join(ORDER + EXTRA)}")
         if self.seeds < 1:
             raise WorkbenchError(f"--seeds must be at least 1, got {self.seeds}")
         if self.data is not None and (self.episodes is not None or self.image_size is not None):
@@ -110,7 +118,7 @@ class RunConfig:
 
     @property
     def ordered(self) -> list[str]:
-        return [c for c in ORDER if c in self.conditions]
+        return [c for c in ORDER + EXTRA if c in self.conditions]
 
     @property
     def methods(self) -> list[str]:

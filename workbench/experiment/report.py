@@ -100,6 +100,10 @@ def results_markdown(r: dict) -> str:
         lines += [f"Vision only: {_pm(s['vision'])}, pooled {_ci(s['vision']['pooled'])} (paper {paper_task} "
                   f"{_paper_pm(s['vision']['paper'])}, average {PAPER_SUCCESS_AVG['vision']:.1f}).", ""]
 
+    if "oracle" in s:
+        lines += [f"Oracle (vision + the true object poses, an upper bound): {_pm(s['oracle'])}, pooled "
+                  f"{_ci(s['oracle']['pooled'])}.", ""]
+
     if r["comparisons"]:
         lines += ["## Paired differences (same placements, pooled over seeds)", "",
                   "| A vs B | A | B | A − B [95 % CI] | only A / only B succeeded | McNemar p | resolved |",

@@ -76,7 +76,7 @@ def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: flo
         success[c] = {**_stat([100 * p["success_rate"] for p in mine], 1), "label": cfg.label(c),
                       "pooled": _rate(sum(p["successes"] for p in mine), sum(p["trials"] for p in mine)),
                       "paper": None if paper is None else {"mean": paper[0], "sd": paper[1]},
-                      "paper_average": PAPER_SUCCESS_AVG[c]}
+                      "paper_average": PAPER_SUCCESS_AVG.get(c)}
     comparisons = []
     for i, a in enumerate(cfg.ordered):          # every pair, on the same placements of the same seeds
         for b in cfg.ordered[i + 1:]:

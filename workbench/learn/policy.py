@@ -40,12 +40,12 @@ from ..utils.config import from_dict
 from .encoders import (IMAGENET_MEAN, IMAGENET_STD, EncoderLayer, ResNet18GN, SensorEncoder, SensorEncoderConfig,
                        attention)
 
-OBS_KINDS = ("vision", "vision+sensors")
+OBS_KINDS = ("vision", "vision+sensors", "vision+oracle")
 
 
 @dataclass
 class PolicyConfig:
-    obs: str = "vision+sensors"                   # "vision": cameras + q_t only
+    obs: str = "vision+sensors"                   # "vision": cameras + q_t only; "vision+oracle": + true object poses
     cameras: tuple[str, ...] = ("hand", "front")
     image_size: int = 224                         # the image encoder's input (the dataset's is resized to it)
     image_encoder: str = "resnet18"               # "resnet18" (GroupNorm 16) or "cnn" (small, for CPUs)
@@ -85,6 +85,11 @@ class PolicyConfig:
     @property
     def uses_sensors(self) -> bool:
         return self.obs == "vision+sensors"
+
+    @property
+    def uses_objects(self) -> bool:
+        """The oracle: q_t's token also carries the simulator's true object poses (an upper bound)."""
+        return self.obs == "vision+oracle"
 
 
 PRESETS = {

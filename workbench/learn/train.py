@@ -9,6 +9,7 @@ One code path for every condition of the paper; a condition is a config:
     --obs vision                          cameras + q_t                      "vision only"
     --obs vision+sensors --no-encoders    + fingertip tokens, random g_m     "no pretraining"
     --obs vision+sensors --encoders RUN   + the run's g_m and normaliser     PROPRA / image / image-pair
+    --obs vision+oracle                   q_t + the true object poses        the oracle (an upper bound)
 
 RUN/ holds weights-only checkpoints (policy.safetensors raw, policy_ema.safetensors for
 evaluation), train_state.pt (optimiser, LR schedule, EMA step; loaded with weights_only=True),
@@ -37,7 +38,7 @@ import torch
 from .. import __version__
 from ..data.bag import bag_image_format
 from ..data.dataset import Dataset, load_dataset
-from ..data.state import STATE_DIM, STATE_REPRESENTATION, state_features
+from ..data.state import STATE_DIM, STATE_REPRESENTATION, policy_state
 from ..utils.config import from_dict
 from ..utils.errors import WorkbenchError
 from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write, atomic_write_json, check_fields,
@@ -119,7 +120,7 @@ class PolicyData:
                     raise WorkbenchError(f"{ds.root}/{ep.name}: no {c} camera images; the policy needs "
                                          f"{', '.join(cfg.cameras)}")
                 images[c].append(ep.images[c])
-            state.append(state_features(ep.state))
+            state.append(policy_state(ep.state, ep.objects, cfg.uses_objects, f"{ds.root}/{ep.name}"))
             joints.append(ep.joints)
             action.append(ep.action)
             t = np.arange(ep.length)
@@ -215,8 +216,8 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     after each epoch's checkpoint (tests use it to interrupt)."""
     if preset not in PRESETS:
         raise WorkbenchError(f"--preset {preset!r} unknown; expected one of: {', '.join(PRESETS)}")
-    if obs == "vision" and encoders is not None:
-        raise WorkbenchError("--obs vision takes no --encoders: the vision-only policy has no fingertip tokens")
+    if obs != "vision+sensors" and encoders is not None:
+        raise WorkbenchError(f"--obs {obs} takes no --encoders: that policy has no fingertip tokens")
     out = Path(out)
     ranks = launched()                  # torchrun's processes, or this one alone
     run = RunFolder(out, "train", overwrite=overwrite, resume=resume,     # checks only; refuses another run

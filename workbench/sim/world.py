@@ -107,6 +107,7 @@ class Observation:
     images: dict[str, np.ndarray]               # camera name -> HxWx3 uint8
     samples: dict[str, tuple[np.ndarray, np.ndarray]]   # modality -> (times [n], counts [n, C]) since last obs
     frame_step: int = 0                         # the control step whose capture the images show (latency, drops)
+    objects: np.ndarray | None = None           # [n, 7] the task objects' true poses (position, quaternion xyzw)
 
 
 class World:
@@ -209,7 +210,7 @@ class World:
             step=self.step_index, time=self.time, state=self.robot.state_vector(),
             joints=self.robot.joint_positions(), joint_velocities=self.robot.joint_velocities(),
             images={name: self.render(name) for name in self.cameras} if render else {},
-            samples=samples, frame_step=frame)
+            samples=samples, frame_step=frame, objects=self.object_poses())
 
     def render(self, camera: str) -> np.ndarray:
         """The image `camera` delivers at the current step: the capture the frame clock names,
@@ -314,6 +315,11 @@ class World:
 
     def add_box(self, half_extents, position, orientation=(0, 0, 0, 1), **kwargs) -> int:
         return self.add_body([Part("box", tuple(half_extents))], position, orientation, **kwargs)
+
+    def object_poses(self) -> np.ndarray:
+        """[n, 7] every task object's position and quaternion (xyzw), in `objects` order."""
+        return np.array([np.concatenate(self.body_pose(b)) for b in self.objects.values()], dtype=np.float32
+                        ).reshape(-1, 7)
 
     def body_pose(self, body: int) -> tuple[np.ndarray, np.ndarray]:
         """(position, quaternion xyzw) of a body's base."""
