@@ -19,27 +19,7 @@ import signal
 import numpy as np
 
 from ..utils.errors import WorkbenchError
-from .bullet import pb
-
-
-def snapshot(world) -> list[tuple]:
-    """Every body's (base position, base orientation, joint positions): what a render depends on."""
-    cl, out = world.client, []
-    for k in range(pb.getNumBodies(physicsClientId=cl)):
-        body = pb.getBodyUniqueId(k, physicsClientId=cl)
-        pos, orn = pb.getBasePositionAndOrientation(body, physicsClientId=cl)
-        n = pb.getNumJoints(body, physicsClientId=cl)
-        joints = [s[0] for s in pb.getJointStates(body, range(n), physicsClientId=cl)] if n else []
-        out.append((body, pos, orn, joints))
-    return out
-
-
-def apply_snapshot(world, state: list[tuple]) -> None:
-    cl = world.client
-    for body, pos, orn, joints in state:
-        pb.resetBasePositionAndOrientation(body, pos, orn, physicsClientId=cl)
-        for j, q in enumerate(joints):
-            pb.resetJointState(body, j, q, physicsClientId=cl)
+from .snapshot import apply_snapshot
 
 
 def _serve(conn, config, sensors, cameras) -> None:

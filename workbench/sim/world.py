@@ -28,7 +28,7 @@ from .bullet import pb
 from .cameras import Camera, CameraConfig, default_cameras
 from .cell import CLEAN_TABLE_COLOR, CellDraw, FrameClock, add_noise
 from .kinematics import rotvec_to_matrix, solve_ik, tool_pose
-from .render_worker import apply_snapshot, snapshot
+from .snapshot import apply_snapshot, snapshot
 from .robot import Robot
 from .sensors import SampleBuffer, SensorModality, default_sensors
 
