@@ -11,6 +11,10 @@ One `World.step(command)` advances one 30 Hz control step, for every device alik
 Each control step runs 10 physics steps; a sensor sample is taken after every 3rd, so three
 control steps hold exactly ten samples. The observation returned by `step` carries the samples
 taken since the previous observation; `sensor_history(name, L)` gives the latest L.
+
+A task's cell (`cell.py`, applied by its scene builder) may delay the cameras: then a mirror
+world renders the capture the frame clock delivers (2-4 steps old, or an earlier one where a
+frame was dropped), from the snapshot kept of that step, so the physics never knows.
 """
 
 from __future__ import annotations
@@ -28,9 +32,9 @@ from .bullet import pb
 from .cameras import Camera, CameraConfig, default_cameras
 from .cell import CLEAN_TABLE_COLOR, CellDraw, FrameClock, add_noise
 from .kinematics import rotvec_to_matrix, solve_ik, tool_pose
-from .snapshot import apply_snapshot, snapshot
 from .robot import Robot
 from .sensors import SampleBuffer, SensorModality, default_sensors
+from .snapshot import apply_snapshot, snapshot
 
 # Home: TCP 0.5 m in front of the base, 0.3 m above the table, pointing down, fingers along y.
 HOME_JOINTS = (2.87172, -1.59276, 1.65092, -1.62896, -1.57079, 1.30093)

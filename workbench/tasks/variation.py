@@ -61,10 +61,9 @@ class Variation:
         for key, raw in table.items():
             where = f"{source}: vary.{key}"
             parts = key.split(".")
+            field_parts = parts[:-1] if parts[-1].isdigit() else parts     # the setting; then its element
             owner = config
-            for part in parts[:-1]:
-                if isinstance(getattr(owner, part, None), tuple):
-                    break
+            for part in field_parts[:-1]:
                 _field_type(owner, part, where)
                 owner = getattr(owner, part)
             kind, field_tp = self._kind(owner, parts, where)
@@ -75,7 +74,7 @@ class Variation:
                     leaf = replace_path(config, parts, end)
                 except (ValueError, TypeError) as e:
                     raise WorkbenchError(f"{where}: at {end}: {e}") from None
-                for part in parts[:-1] if parts[-1].isdigit() else parts:
+                for part in field_parts:
                     leaf = getattr(leaf, part)
                 read_value(field_tp, leaf, source, f"vary.{key}")
             self.entries.append(Varied(key, parts, kind, span))
@@ -109,8 +108,9 @@ class Variation:
             lo, hi = e.span
             if e.kind == "int":
                 value = int(rng.integers(lo, hi + 1))
-            elif e.kind == "colour":
-                value = tuple(float(a + u * (b - a)) for u in [rng.uniform()] for a, b in zip(lo, hi))
+            elif e.kind == "colour":                  # one shade between the two colours
+                u = rng.uniform()
+                value = tuple(float(a + u * (b - a)) for a, b in zip(lo, hi))
             else:
                 value = float(rng.uniform(lo, hi))
             config = replace_path(config, e.parts, value)
