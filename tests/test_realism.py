@@ -213,3 +213,10 @@ def test_the_oracle_sees_the_true_object_poses_in_training_and_in_rollouts(tiny_
     ep.objects = None
     with pytest.raises(WorkbenchError, match=re.escape(f"{ep.name}: no true object poses (/objects/pose)")):
         PolicyData.build(ds, policy.config, None)
+
+
+def test_tasks_all_is_the_papers_four_and_all_real_their_variants():
+    from workbench.tasks import task_list
+
+    assert task_list("all") == ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
+    assert task_list("all-real") == ["move_pen_real", "open_lid_real", "pick_cup_real", "pick_sponge_real"]

@@ -55,12 +55,14 @@ def task_name(text: str) -> str:
 
 
 def task_list(text: str) -> list[str]:
-    """argparse type of --tasks: "all" (every task file) or a comma-separated list of names."""
-    if text.strip() == "all":
-        return task_names()
+    """argparse type of --tasks: "all" (the clean scenes: the paper's four tasks), "all-real" (their
+    realistic variants) or a comma-separated list of names."""
+    if text.strip() in ("all", "all-real"):
+        real = text.strip() == "all-real"
+        return [n for n in task_names() if load_task(n).realistic == real]
     names = list(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
     if not names:
-        raise argparse.ArgumentTypeError(f"no task given; expected all or a comma-separated list of: "
+        raise argparse.ArgumentTypeError(f"no task given; expected all, all-real or a comma-separated list of: "
                                          f"{', '.join(task_names())}")
     return [task_name(n) for n in names]
 
