@@ -183,9 +183,22 @@ def _rc(argv) -> int:
         return e.code
 
 
+def test_run_trains_and_reports_the_oracle(tiny_presets, tiny_dataset, tmp_path, capsys):
+    """`--conditions oracle`: a policy that also sees the true object poses, reported beside the
+    paper's conditions without a paper value."""
+    out = tmp_path / "oracle"
+    assert main(["run", "--task", "pick_cup", "--conditions", "oracle", "--trials", "1", "--max-steps", "20",
+                 "--data", str(tiny_dataset), "--out", str(out)]) == 0
+    r = read_json(out / "results.json")
+    assert r["conditions"] == ["oracle"] and r["success_pct"]["oracle"]["paper_average"] is None
+    assert read_json(out / "policy" / "oracle_s0" / "config.json")["policy"]["obs"] == "vision+oracle"
+    assert "Oracle (vision + the true object poses, an upper bound)" in (out / "results.md").read_text()
+    assert "not the paper's" in capsys.readouterr().out
+
+
 @pytest.mark.parametrize("extra, expected", [
     (["--conditions", "vision,clip"], "argument --conditions: unknown condition 'clip'; expected all or a "
-                                      "comma-separated list of: vision, none, image, image-pair, propra"),
+                                      "comma-separated list of: vision, none, image, image-pair, propra, oracle"),
     (["--seeds", "0"], "argument --seeds: expected an integer >= 1, got '0'"),
     (["--trials", "0"], "argument --trials: expected an integer >= 1"),
     (["--task", "pick_mug"], "pick_mug"),

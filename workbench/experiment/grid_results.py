@@ -47,7 +47,7 @@ def grid_results(runs: list[dict], wall_s: float, ray: str | None = None) -> dic
         success[c] = {"label": cells[tasks[0]]["label"],
                       "tasks": {t: {k: cells[t][k] for k in ("mean", "sd", "per_seed", "n", "pooled", "paper")}
                                 for t in tasks},
-                      "average": _average(list(cells.values()), 1), "paper_average": PAPER_SUCCESS_AVG[c]}
+                      "average": _average(list(cells.values()), 1), "paper_average": PAPER_SUCCESS_AVG.get(c)}
     vision_vs_none = {}
     for r in runs:
         c = next((x for x in r["comparisons"] if x["a"] == "none" and x["b"] == "vision"), None)

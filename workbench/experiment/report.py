@@ -195,8 +195,9 @@ def summary_lines(r: dict) -> list[str]:
     lines.append("")
     paper_task = r["paper"]["task"] or r["task"]
     for c, st in r["success_pct"].items():
-        lines.append(f"success {c:11s} {_pm(st):>13s} %  pooled {_ci(st['pooled'])}  (paper {paper_task} "
-                     f"{_paper_pm(st['paper'])}, average {st['paper_average']:.1f})")
+        paper = ("not the paper's" if st["paper_average"] is None else
+                 f"paper {paper_task} {_paper_pm(st['paper'])}, average {st['paper_average']:.1f}")
+        lines.append(f"success {c:11s} {_pm(st):>13s} %  pooled {_ci(st['pooled'])}  ({paper})")
     if r["comparisons"]:
         yes = [c for c in r["comparisons"] if c["resolved"]]
         no = [c for c in r["comparisons"] if not c["resolved"]]
