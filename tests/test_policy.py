@@ -258,6 +258,8 @@ def test_train_and_eval_bad_input(tiny_policy, tiny_dataset, tmp_path, capsys):
         (["eval", "--policy", str(tiny_policy), "--task", "pick_cup", "--trials", "0"], "--trials"),
         (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--obs", "vision", "--encoders",
           str(enc)], "--obs vision takes no --encoders"),
+        (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--obs", "vision+oracle",
+          "--no-encoders"], "--no-encoders applies to --obs vision+sensors; --obs vision+oracle has no fingertip"),
         (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--seed", "-1", "--no-encoders"],
          "--seed"),
         (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p")], "needs --encoders RUN"),

@@ -181,6 +181,8 @@ def _cmd_train(args) -> int:
 
     if args.no_encoders and args.encoders:
         raise WorkbenchError("--encoders and --no-encoders exclude each other")
+    if args.no_encoders and args.obs != "vision+sensors":
+        raise WorkbenchError(f"--no-encoders applies to --obs vision+sensors; --obs {args.obs} has no fingertip tokens")
     if args.obs == "vision+sensors" and not (args.encoders or args.no_encoders):
         raise WorkbenchError("--obs vision+sensors needs --encoders RUN (a `workbench pretrain` run) or "
                              "--no-encoders (randomly initialised sensor encoders)")
