@@ -7,9 +7,9 @@ Tasks cost N, methods cost M: nothing outside this package knows which task is r
 A task file may also carry the realism of a real cell, each a mechanism of its own that every
 task kind takes: `[vary]` (any of the config's numbers and colours drawn per episode,
 `variation.py`), `[cell]` (cameras, light and table, `sim/cell.py`; or `cell = "lab"`, the shared
-`tasks/cells/lab.toml`) and `hold_s` (success needs
-the predicate to have held that long: a grasp that slips fails). A realistic variant is a task
-file of its own (`pick_cup_real`), so the clean scene keeps its name and its results.
+`tasks/cells/lab.toml`) and `hold_s` (success needs the predicate to have held that long: a
+grasp that slips fails). A realistic variant is a task file of its own (`pick_cup_real`), so
+the clean scene keeps its name and its results.
 """
 
 from __future__ import annotations
@@ -18,10 +18,9 @@ import abc
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
-
-from typing import Annotated
 
 from ..devices.scripted import ScriptedExpert
 from ..sim.cell import CellConfig
