@@ -220,3 +220,60 @@ def test_tasks_all_is_the_papers_four_and_all_real_their_variants():
 
     assert task_list("all") == ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
     assert task_list("all-real") == ["move_pen_real", "open_lid_real", "pick_cup_real", "pick_sponge_real"]
+    assert task_list("ablation") == [f"pick_cup_only_{m}" for m in ("cameras", "height", "hold", "looks", "objects")]
+
+
+def _settings(task) -> dict:
+    """A task's realism as {mechanism key: its setting}, in `only`'s spelling."""
+    from workbench.sim.cell import CellConfig
+
+    out = {f"vary.{e.key}": e.span for e in (task.variation.entries if task.variation else [])}
+    clean = CellConfig()
+    out |= {f"cell.{k}": v for k, v in vars(task.cell or clean).items() if v != getattr(clean, k)}
+    return out | ({"hold_s": task.hold_s} if task.hold_s else {})
+
+
+def test_the_ablation_keeps_each_mechanism_of_pick_cup_real_once_with_its_magnitude():
+    from workbench.tasks import task_list
+
+    variant = load_task("pick_cup_real")
+    whole, seen = _settings(variant), []
+    for name in task_list("ablation"):
+        task = load_task(name)
+        kept = _settings(task)
+        assert kept and all(whole[k] == v for k, v in kept.items()), name      # the variant's magnitudes
+        assert set(kept) == set(task.derived["only"]) and task.derived["base"] == "pick_cup_real"
+        assert task.file_config.object == variant.file_config.object and task.time_limit_s == variant.time_limit_s
+        seen += list(kept)
+    assert sorted(seen) == sorted(whole)                     # every mechanism in exactly one file
+
+
+def test_a_derived_task_records_what_it_keeps(world):
+    task = load_task("pick_cup_only_height")
+    world.reset(5, task.build)
+    record = task.describe_variant(world)
+    assert list(record["vary"]) == ["riser"] and record["hold_s"] == 0.0
+    assert record["derived"] == {"base": "pick_cup_real", "only": ["vary.riser"]}
+    assert record["cell"]["camera_latency_steps"] == 0 and "light" not in record["cell"]
+
+
+@pytest.mark.parametrize("text, message", [
+    ('only = ["hold_s"]\n', 'only: needs base = "<task>"'),
+    ('base = "pick_cupp"\nonly = ["hold_s"]\n', "base: expected the name of another task file, one of: "),
+    ('base = "pick_cup_real"\nonly = []\n', "only: expected a non-empty list of the base's mechanism keys, "
+                                             "some of: vary.object.size.0, "),
+    ('base = "pick_cup_real"\nonly = ["vary.object.mass", "cell.blur"]\n',
+     "only: cell.blur not among pick_cup_real.toml's mechanisms; expected some of: "),
+    ('base = "pick_cup_only_hold"\nonly = ["hold_s"]\n', "derives from another file itself"),
+])
+def test_bad_derived_files_name_the_file_and_the_key(tmp_path, text, message):
+    import shutil
+
+    for name in ("pick_cup_real", "pick_cup_only_hold"):
+        shutil.copy(TASKS_DIR / f"{name}.toml", tmp_path)
+    shutil.copytree(TASKS_DIR / "cells", tmp_path / "cells")
+    path = tmp_path / "broken.toml"
+    path.write_text(text)
+    with pytest.raises(WorkbenchError, match=re.escape(message)) as e:
+        load_task_file(path)
+    assert str(path) in str(e.value)

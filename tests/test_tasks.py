@@ -18,6 +18,7 @@ from workbench.utils.paths import TASKS_DIR
 CLEAN = ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
 REALISTIC = ["move_pen_real", "open_lid_real", "pick_cup_real", "pick_sponge_real"]
 TASKS = sorted(CLEAN + REALISTIC)
+ABLATION = [f"pick_cup_only_{m}" for m in ("cameras", "height", "hold", "looks", "objects")]
 
 
 class DoNothing(Device):
@@ -35,18 +36,18 @@ class DoNothing(Device):
         return self.t >= self.steps
 
 
-def test_the_four_tasks_and_their_realistic_variants_are_listed(capsys):
-    assert task_names() == TASKS
+def test_the_four_tasks_their_realistic_variants_and_the_ablation_are_listed(capsys):
+    assert task_names() == sorted(TASKS + ABLATION)
     assert all(load_task(n).realistic for n in REALISTIC) and not any(load_task(n).realistic for n in CLEAN)
     assert main(["tasks"]) == 0
     out = capsys.readouterr().out
-    assert all(name in out for name in TASKS) and len(out.strip().splitlines()) == len(TASKS)
+    assert all(name in out for name in TASKS + ABLATION) and len(out.strip().splitlines()) == len(TASKS + ABLATION)
 
 
 def test_unknown_task_name_lists_the_valid_ones(capsys):
     assert main(["tasks", "pick_cupp"]) == 2
     err = capsys.readouterr().err
-    assert f"unknown task 'pick_cupp'; expected one of: {', '.join(TASKS)}" in err
+    assert f"unknown task 'pick_cupp'; expected one of: {', '.join(sorted(TASKS + ABLATION))}" in err
 
 
 @pytest.mark.parametrize("name", TASKS)
@@ -137,7 +138,7 @@ def test_unplaceable_region_is_a_clear_error(world, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", TASKS)
+@pytest.mark.parametrize("name", TASKS + ABLATION)
 def test_expert_success_rate_over_50_seeds(name):
     from workbench.experiment.bench import bench_experts
 

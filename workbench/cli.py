@@ -30,9 +30,10 @@ def _cmd_tasks(args) -> int:
         print(f"{task.name} ({task.title}): {task.summary}; time limit {task.time_limit_s:g} s; defined in {task.path}")
         print(task.path.read_text())
         return 0
-    for name in task_names():
-        task = load_task(name)
-        print(f"{name:12s} {task.title:11s} {task.summary} (time limit {task.time_limit_s:g} s)")
+    tasks = {name: load_task(name) for name in task_names()}
+    width = max(map(len, tasks), default=0)
+    for name, task in tasks.items():
+        print(f"{name:{width}s}  {task.title}: {task.summary} (time limit {task.time_limit_s:g} s)")
     return 0
 
 
@@ -258,7 +259,7 @@ def _cmd_bench(args) -> int:
     if args.what in ("sim", "all"):
         results += bench_sim(steps=args.steps)
     if args.what in ("experts", "all"):
-        results += bench_experts(episodes=args.episodes, workers=args.workers)
+        results += bench_experts(episodes=args.episodes, workers=args.workers, tasks=args.tasks)
     if args.what in ("pretrain", "all"):
         results += bench_pretrain()
     if args.what in ("policy", "all"):
@@ -285,7 +286,7 @@ def _cmd_bench(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     from .experiment.command import add_run_parser
     from .sim.cameras import SIZE_RANGE
-    from .tasks import task_name
+    from .tasks import task_list, task_name
 
     parser = Parser(
         prog="workbench",
@@ -405,6 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="sim: control steps per configuration (default 300)")
     bench.add_argument("--episodes", type=int_range(1), default=50, help="experts: seeds per task (default 50)")
     bench.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=2, help="experts: processes (default 2)")
+    bench.add_argument("--tasks", type=task_list, metavar="T[,T...]",
+                       help="experts: all, all-real, ablation or comma-separated task names (default: every task file)")
     bench.add_argument("--takes", type=int_range(1), default=50,
                        help="teleop: saved takes of the memory session (default 50)")
     bench.add_argument("--display", action="store_true",

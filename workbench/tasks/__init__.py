@@ -11,6 +11,7 @@ from ..utils.config import load_toml
 from ..utils.errors import WorkbenchError
 from ..utils.paths import TASKS_DIR
 from .base import Task
+from .derive import derive
 from .move_pen import MovePenTask
 from .open_lid import OpenLidTask
 from .pick import PickTask
@@ -24,7 +25,7 @@ def task_names(tasks_dir: Path = TASKS_DIR) -> list[str]:
 
 def load_task_file(path: Path) -> Task:
     path = Path(path)
-    data = load_toml(path)
+    data = derive(load_toml(path), path)
     kind = data.get("kind")
     if not isinstance(kind, str) or kind not in KINDS:
         raise WorkbenchError(f"{path}: kind {kind!r} unknown; expected one of: {', '.join(KINDS)}")
@@ -54,16 +55,22 @@ def task_name(text: str) -> str:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
+GROUPS = {   # --tasks keywords: which task files each names
+    "all": lambda t: not t.realistic,                          # the clean scenes: the paper's four tasks
+    "all-real": lambda t: t.realistic and not t.derived,       # their realistic variants
+    "ablation": lambda t: bool(t.derived),                     # the variants' mechanisms, some at a time
+}
+
+
 def task_list(text: str) -> list[str]:
-    """argparse type of --tasks: "all" (the clean scenes: the paper's four tasks), "all-real" (their
-    realistic variants) or a comma-separated list of names."""
-    if text.strip() in ("all", "all-real"):
-        real = text.strip() == "all-real"
-        return [n for n in task_names() if load_task(n).realistic == real]
+    """argparse type of --tasks: one of GROUPS' keywords or a comma-separated list of names."""
+    if text.strip() in GROUPS:
+        keep = GROUPS[text.strip()]
+        return [n for n in task_names() if keep(load_task(n))]
     names = list(dict.fromkeys(n.strip() for n in text.split(",") if n.strip()))
     if not names:
-        raise argparse.ArgumentTypeError(f"no task given; expected all, all-real or a comma-separated list of: "
-                                         f"{', '.join(task_names())}")
+        raise argparse.ArgumentTypeError(f"no task given; expected {', '.join(GROUPS)} or a comma-separated list "
+                                         f"of: {', '.join(task_names())}")
     return [task_name(n) for n in names]
 
 

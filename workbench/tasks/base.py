@@ -9,7 +9,8 @@ task kind takes: `[vary]` (any of the config's numbers and colours drawn per epi
 `variation.py`), `[cell]` (cameras, light and table, `sim/cell.py`; or `cell = "lab"`, the shared
 `tasks/cells/lab.toml`) and `hold_s` (success needs the predicate to have held that long: a
 grasp that slips fails). A realistic variant is a task file of its own (`pick_cup_real`), so
-the clean scene keeps its name and its results.
+the clean scene keeps its name and its results; a file with `base` and `only` keeps some of a
+variant's mechanisms (an ablation, `derive.py`).
 """
 
 from __future__ import annotations
@@ -25,8 +26,9 @@ import numpy as np
 from ..devices.scripted import ScriptedExpert
 from ..sim.cell import CellConfig
 from ..sim.world import World, WorldConfig
-from ..utils.config import IntSpan, Span, Within, from_dict, load_toml
+from ..utils.config import IntSpan, Span, Within, from_dict
 from ..utils.errors import WorkbenchError
+from .derive import cell_table
 from .variation import Variation
 
 # Keep-out disc around the robot base (m, world frame): objects never start there.
@@ -88,16 +90,8 @@ META_KEYS = tuple(TaskMeta.__dataclass_fields__)
 
 def load_cell(cell, path: Path) -> CellConfig:
     """A task file's `[cell]` table, or the shared `tasks/cells/<name>.toml` that `cell = "<name>"` names."""
-    source = str(path)
-    if isinstance(cell, str):
-        cell_path = path.parent / "cells" / f"{cell}.toml"
-        if not cell_path.is_file():
-            known = ", ".join(sorted(p.stem for p in cell_path.parent.glob("*.toml"))) or "(none)"
-            raise WorkbenchError(f"{path}: cell: no cell file {cell_path}; expected one of: {known}")
-        source, cell = f"{cell_path} (the cell of {path})", load_toml(cell_path)
-    if not isinstance(cell, dict):
-        raise WorkbenchError(f"{path}: cell: expected a table or a cell's name, got {type(cell).__name__} {cell!r}")
-    return from_dict(CellConfig, cell, source, "cell")
+    source = f"{path.parent / 'cells' / cell}.toml (the cell of {path})" if isinstance(cell, str) else str(path)
+    return from_dict(CellConfig, cell_table(cell, path), source, "cell")
 
 
 def yaw_quat(yaw: float) -> tuple[float, float, float, float]:
@@ -123,6 +117,7 @@ class Task(abc.ABC):
         self.title, self.summary, self.time_limit_s = meta.title, meta.summary, meta.time_limit_s
         self.hold_s = meta.hold_s
         vary, cell = data.pop("vary", None), data.pop("cell", None)
+        self.derived: dict | None = data.pop("derived", None)     # {"base", "only"} of a derived file
         self.file_config = self.config = from_dict(self.Config, data, str(path))
         if vary is not None and not isinstance(vary, dict):
             raise WorkbenchError(f"{path}: vary: expected a table, got {type(vary).__name__} {vary!r}")
@@ -195,7 +190,8 @@ class Task(abc.ABC):
         """What this episode drew, for the episode record (None for a clean scene)."""
         if not self.realistic:
             return None
-        return {"hold_s": self.hold_s, "vary": dict(self.drawn), "cell": world.cell.describe()}
+        out = {"hold_s": self.hold_s, "vary": dict(self.drawn), "cell": world.cell.describe()}
+        return out | ({"derived": self.derived} if self.derived else {})
 
     def describe_objects(self, world: World) -> dict:
         """Initial object poses for the episode record."""
