@@ -277,3 +277,12 @@ def test_bad_derived_files_name_the_file_and_the_key(tmp_path, text, message):
     with pytest.raises(WorkbenchError, match=re.escape(message)) as e:
         load_task_file(path)
     assert str(path) in str(e.value)
+
+
+def test_the_variants_and_the_ablation_stand_beside_the_papers_task():
+    from workbench.experiment.paper import PAPER_SUCCESS, paper_task
+    from workbench.tasks import task_list
+
+    for name in task_list("all") + task_list("all-real") + task_list("ablation"):
+        assert paper_task(name) in PAPER_SUCCESS and paper_task(name) == name.split("_real")[0].split("_only")[0]
+    assert paper_task("not_a_task") == "not_a_task"

@@ -10,7 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..utils.fsio import atomic_savefig, atomic_write_json, atomic_write_text
-from .paper import PAPER_SUCCESS, PAPER_SUCCESS_AVG, PAPER_TASKS, PAPER_TTC
+from .paper import PAPER_SUCCESS, PAPER_SUCCESS_AVG, PAPER_TASKS, PAPER_TTC, paper_task
 from .report import NAMES, _diff, _p, _paper_pm, _pm
 from .results import _stat
 
@@ -58,7 +58,7 @@ def grid_results(runs: list[dict], wall_s: float, ray: str | None = None) -> dic
         cells = {r["task"]: _ttc_cell(r, e) for r in runs}
         if any(v is not None for v in cells.values()):
             ttc[e] = {"tasks": cells, "average": _average(list(cells.values()), 3),
-                      "paper": {t: PAPER_TTC.get(t, {}).get(e) for t in tasks}}
+                      "paper": {t: PAPER_TTC.get(paper_task(t), {}).get(e) for t in tasks}}
     retrieval = {m: {r["task"]: r["probes"][m]["retrieval_ratio"] for r in runs if m in r["probes"]}
                  for m in ("propra", "image", "image-pair") if any(m in r["probes"] for r in runs)}
     return {
@@ -73,7 +73,7 @@ def grid_results(runs: list[dict], wall_s: float, ray: str | None = None) -> dic
                              "stages": len(r["stages"]), "skipped": sum(s["status"] == "skipped" for s in r["stages"])}
                  for r in runs},
         "paper": {"source": "PROPRA paper, Tables I-III (real robot, 3 seeds x 20 trials)",
-                  "tasks": {t: PAPER_TASKS.get(t) for t in tasks}},
+                  "tasks": {t: PAPER_TASKS.get(paper_task(t)) for t in tasks}},
         "ray": ray, "wall_s": round(wall_s, 1),
     }
 
@@ -191,10 +191,10 @@ def plot_grid(out: Path, g: dict) -> list[Path]:
     def paper_success(c: str, t: str):
         if t == "average":
             return PAPER_SUCCESS_AVG.get(c)
-        return (PAPER_SUCCESS.get(t, {}).get(c) or (None,))[0]
+        return (PAPER_SUCCESS.get(paper_task(t), {}).get(c) or (None,))[0]
 
     def paper_ttc(e: str, t: str):
-        return None if t == "average" else (PAPER_TTC.get(t, {}).get(e) or (None,))[0]
+        return None if t == "average" else (PAPER_TTC.get(paper_task(t), {}).get(e) or (None,))[0]
 
     grouped("success.png", g["success_pct"], "success [%]",
             f"success, {g['trials']} {g['eval_split']}-range rollouts per policy", paper_success, (0, 100))

@@ -1,5 +1,8 @@
 """The paper's numbers (real robot, 3 seeds x 20 trials; Tables I-III), printed beside ours for scale."""
 
+from ..tasks import load_task
+from ..utils.errors import WorkbenchError
+
 PAPER_TASKS = {"pick_cup": "PickCup", "pick_sponge": "PickSponge", "move_pen": "MovePen", "open_lid": "OpenLid"}
 PAPER_SUCCESS = {        # [%] mean, SD over seeds
     "pick_cup": {"vision": (11.7, 7.6), "none": (61.7, 5.8), "image": (75.0, 13.2), "image-pair": (76.7, 7.6),
@@ -22,3 +25,12 @@ PAPER_TTC = {            # R² of the time to contact from the frozen proximity 
     "open_lid": {"propra": (0.680, 0.026), "image": (0.652, 0.006), "image-pair": (0.643, 0.005),
                  "untrained": (0.622, 0.009), "raw": (0.400, None)},
 }
+
+
+def paper_task(task: str) -> str:
+    """The paper's task that `task` stands for: its file's `paper` key (a realistic variant's, or
+    an ablation's through its base), else its own name (also when the file is gone)."""
+    try:
+        return load_task(task).paper or task
+    except WorkbenchError:
+        return task

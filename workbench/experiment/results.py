@@ -10,7 +10,7 @@ from ..learn.probes import ANALYZE_FIELDS
 from ..utils.fsio import atomic_write_json, atomic_write_text, read_json
 from .config import RunConfig
 from .evaluate import EVAL_FIELDS
-from .paper import PAPER_SUCCESS, PAPER_SUCCESS_AVG, PAPER_TASKS, PAPER_TTC
+from .paper import PAPER_SUCCESS, PAPER_SUCCESS_AVG, PAPER_TASKS, PAPER_TTC, paper_task
 from .plots import plot_results
 from .report import results_markdown
 from .statistics import paired_comparison, resolvable_difference, wilson_interval
@@ -72,7 +72,7 @@ def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: flo
     success = {}
     for c in cfg.ordered:
         mine = [p for p in policies if p["condition"] == c]
-        paper = PAPER_SUCCESS.get(cfg.task, {}).get(c)
+        paper = PAPER_SUCCESS.get(paper_task(cfg.task), {}).get(c)
         success[c] = {**_stat([100 * p["success_rate"] for p in mine], 1), "label": cfg.label(c),
                       "pooled": _rate(sum(p["successes"] for p in mine), sum(p["trials"] for p in mine)),
                       "paper": None if paper is None else {"mean": paper[0], "sd": paper[1]},
@@ -130,9 +130,9 @@ def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: flo
                      "p-value and a 95 % paired bootstrap interval over the shared placements",
         "resolvable_difference_pct": resolvable_difference(pairs),
         "policies": policies, "success_pct": success, "comparisons": comparisons, "probes": probes, "notes": notes,
-        "paper": {"task": PAPER_TASKS.get(cfg.task), "source": "PROPRA paper, Tables I-III (real robot, 3 seeds "
-                  "x 20 trials)", "success_pct": PAPER_SUCCESS.get(cfg.task), "success_pct_average": PAPER_SUCCESS_AVG,
-                  "ttc_r2": PAPER_TTC.get(cfg.task)},
+        "paper": {"task": PAPER_TASKS.get(paper_task(cfg.task)), "source": "PROPRA paper, Tables I-III (real robot, 3 seeds "
+                  "x 20 trials)", "success_pct": PAPER_SUCCESS.get(paper_task(cfg.task)),
+                  "success_pct_average": PAPER_SUCCESS_AVG, "ttc_r2": PAPER_TTC.get(paper_task(cfg.task))},
         "stages": [{"stage": s.name, "status": "skipped" if s.status == "skip" else
                     {"run": "done", "redo": "redone", "resume": "resumed"}[s.status],
                     "seconds": timings.get(s.name, {}).get("seconds")} for s in stages],

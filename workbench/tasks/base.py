@@ -79,6 +79,7 @@ class TaskMeta:
     summary: str
     time_limit_s: float
     hold_s: Annotated[float, Within(0.0, 60.0)] = 0.0     # success must have held this long (s)
+    paper: str = ""             # the paper's task this file stands for (a variant's), for the tables' paper column
 
     def __post_init__(self):
         if self.time_limit_s <= 0:
@@ -115,7 +116,7 @@ class Task(abc.ABC):
         self.path = path
         meta = from_dict(TaskMeta, {k: data.pop(k) for k in META_KEYS if k in data}, str(path))
         self.title, self.summary, self.time_limit_s = meta.title, meta.summary, meta.time_limit_s
-        self.hold_s = meta.hold_s
+        self.hold_s, self.paper = meta.hold_s, meta.paper
         vary, cell = data.pop("vary", None), data.pop("cell", None)
         self.derived: dict | None = data.pop("derived", None)     # {"base", "only"} of a derived file
         self.file_config = self.config = from_dict(self.Config, data, str(path))
