@@ -27,6 +27,11 @@ def _average(cells: list[dict | None], digits: int) -> dict | None:
     return _stat([sum(c["per_seed"][i] for c in cells) / len(cells) for i in range(n)], digits)
 
 
+def _label(g: dict, t: str) -> str:
+    """A task's column: the paper's name for one of its four clean scenes, else the file's name."""
+    return (g["paper"]["tasks"].get(t) or t) if t in PAPER_TASKS else t
+
+
 def _ttc_cell(r: dict, encoder: str) -> dict | None:
     probes = r["probes"]
     if encoder in probes:
@@ -88,7 +93,7 @@ def _cell(ours: dict | None, paper, digits: int = 1) -> str:
 def success_table(g: dict) -> list[str]:
     """Table II's lines: every condition on every task and the average (the summary prints it too)."""
     tasks, s = g["tasks"], g["success_pct"]
-    names = [g["paper"]["tasks"].get(t) or t for t in tasks]
+    names = [_label(g, t) for t in tasks]
     lines = ["| | " + " | ".join(names) + " | average |", "|---|" + "---:|" * (len(tasks) + 1)]
     for st in s.values():
         lines.append(f"| {st['label']} | " + " | ".join(_cell(st["tasks"][t], st["tasks"][t]["paper"]) for t in tasks)
@@ -98,7 +103,7 @@ def success_table(g: dict) -> list[str]:
 
 def grid_markdown(g: dict) -> str:
     tasks, s = g["tasks"], g["success_pct"]
-    names = [g["paper"]["tasks"].get(t) or t for t in tasks]
+    names = [_label(g, t) for t in tasks]
     ev = g["eval_seeds"]
     head = "| | " + " | ".join(names) + " | average |"
     rule = "|---|" + "---:|" * (len(tasks) + 1)
@@ -161,7 +166,7 @@ def plot_grid(out: Path, g: dict) -> list[Path]:
     plots = out / "plots"
     plots.mkdir(parents=True, exist_ok=True)
     groups = g["tasks"] + ["average"]
-    labels = [g["paper"]["tasks"].get(t) or t for t in g["tasks"]] + ["average"]
+    labels = [_label(g, t) for t in g["tasks"]] + ["average"]
     written = []
 
     def grouped(name: str, rows: dict, ylabel: str, title: str, paper_of, ylim=None) -> None:
