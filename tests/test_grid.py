@@ -73,7 +73,9 @@ def test_the_grid_runs_every_task_and_tabulates_across_them(local_grid, capsys):
     assert main(GRID + ["--tasks", "pick_cup,move_pen", "--out", str(local_grid)]) == 0     # again: all done
     printed = capsys.readouterr().out
     assert printed.count("done, skipped") == 2 * 8 and "| PROPRA |" in printed
-    assert all(v["skipped"] == v["stages"] for v in read_json(local_grid / "results.json")["runs"].values())
+    runs = read_json(local_grid / "results.json")["runs"].values()
+    assert all(v["skipped"] == v["stages"] for v in runs)
+    assert all(v["stages_s"] > 5 * v["wall_s"] for v in runs)      # the earlier attempt's time, not the re-print's
 
 
 @pytest.fixture

@@ -75,6 +75,7 @@ def grid_results(runs: list[dict], wall_s: float, ray: str | None = None) -> dic
               "then mean and SD over seeds",
         "success_pct": success, "vision_vs_none": vision_vs_none, "ttc_r2": ttc, "retrieval_ratio": retrieval,
         "runs": {r["task"]: {"results": f"{r['task']}/results.json", "wall_s": r["wall_s"],
+                             "stages_s": round(sum(st["seconds"] or 0 for st in r["stages"]), 1),
                              "stages": len(r["stages"]), "skipped": sum(s["status"] == "skipped" for s in r["stages"])}
                  for r in runs},
         "paper": {"source": "PROPRA paper, Tables I-III (real robot, 3 seeds x 20 trials)",
@@ -148,9 +149,11 @@ def grid_markdown(g: dict) -> str:
     else:
         lines += ["Not run: it needs a pretraining condition (`image`, `image-pair` or `propra`).", ""]
 
-    lines += ["## Runs", "", "| task | results | stages (skipped) | wall [s] |", "|---|---|---:|---:|"]
+    lines += ["## Runs", "", "Stage time: the seconds its stages took, over every attempt (a resumed or "
+              "re-printed run's earlier work included); this invocation: the wall time of the last.", "",
+              "| task | results | stages (skipped) | stage time [s] | this invocation [s] |", "|---|---|---:|---:|---:|"]
     lines += [f"| {name} | `{g['runs'][t]['results']}` | {g['runs'][t]['stages']} ({g['runs'][t]['skipped']}) | "
-              f"{g['runs'][t]['wall_s']:.0f} |" for t, name in zip(tasks, names)]
+              f"{g['runs'][t].get('stages_s', 0):.0f} | {g['runs'][t]['wall_s']:.0f} |" for t, name in zip(tasks, names)]
     lines += ["", f"Wall time of this invocation: {g['wall_s']:.0f} s" + (" on Ray." if g["ray"] is not None else "."),
               "", "Plots: `plots/success.png`" + (", `plots/ttc.png`" if g["ttc_r2"] else "") + "."]
     return "\n".join(lines) + "\n"
