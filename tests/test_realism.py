@@ -265,6 +265,8 @@ def test_a_derived_task_records_what_it_keeps(world):
     ('base = "pick_cup_real"\nonly = ["vary.object.mass", "cell.blur"]\n',
      "only: cell.blur not among pick_cup_real.toml's mechanisms; expected some of: "),
     ('base = "pick_cup_only_hold"\nonly = ["hold_s"]\n', "derives from another file itself"),
+    ('base = "pick_cup_real"\nonly = ["hold_s"]\nhold_s = 5.0\n', "hold_s: a derived file keeps its base's "
+                                                                   "realism through only; expected no hold_s"),
 ])
 def test_bad_derived_files_name_the_file_and_the_key(tmp_path, text, message):
     import shutil

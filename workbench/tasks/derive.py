@@ -49,6 +49,10 @@ def derive(data: dict, path: Path) -> dict:
     if base_path is None or not base_path.is_file() or base_path == path:
         known = ", ".join(sorted(p.stem for p in path.parent.glob("*.toml") if p != path))
         raise WorkbenchError(f"{path}: base: expected the name of another task file, one of: {known}; got {base!r}")
+    own = [k for k in ("vary", "cell", "hold_s") if k in data]
+    if own:
+        raise WorkbenchError(f"{path}: {', '.join(own)}: a derived file keeps its base's realism through only; "
+                             f"expected no {own[0]} of its own")
     source = load_toml(base_path)
     if "base" in source:
         raise WorkbenchError(f"{path}: base: {base_path} derives from another file itself; "
