@@ -69,10 +69,10 @@ def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: flo
                 "policy": _rel(lay.policy(c, seed), cfg.out), "rollouts": _rel(lay.rollouts(c, seed), cfg.out),
                 "validation": valid, "outcomes": [outcomes[c, seed][k] for k in sorted(outcomes[c, seed])],
             })
-    success = {}
+    success, paper_key = {}, paper_task(cfg.task)
     for c in cfg.ordered:
         mine = [p for p in policies if p["condition"] == c]
-        paper = PAPER_SUCCESS.get(paper_task(cfg.task), {}).get(c)
+        paper = PAPER_SUCCESS.get(paper_key, {}).get(c)
         success[c] = {**_stat([100 * p["success_rate"] for p in mine], 1), "label": cfg.label(c),
                       "pooled": _rate(sum(p["successes"] for p in mine), sum(p["trials"] for p in mine)),
                       "paper": None if paper is None else {"mean": paper[0], "sd": paper[1]},
@@ -130,9 +130,9 @@ def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: flo
                      "p-value and a 95 % paired bootstrap interval over the shared placements",
         "resolvable_difference_pct": resolvable_difference(pairs),
         "policies": policies, "success_pct": success, "comparisons": comparisons, "probes": probes, "notes": notes,
-        "paper": {"task": PAPER_TASKS.get(paper_task(cfg.task)), "source": "PROPRA paper, Tables I-III (real robot, 3 seeds "
-                  "x 20 trials)", "success_pct": PAPER_SUCCESS.get(paper_task(cfg.task)),
-                  "success_pct_average": PAPER_SUCCESS_AVG, "ttc_r2": PAPER_TTC.get(paper_task(cfg.task))},
+        "paper": {"task": PAPER_TASKS.get(paper_key), "source": "PROPRA paper, Tables I-III (real robot, 3 seeds x 20 "
+                  "trials)", "success_pct": PAPER_SUCCESS.get(paper_key), "success_pct_average": PAPER_SUCCESS_AVG,
+                  "ttc_r2": PAPER_TTC.get(paper_key)},
         "stages": [{"stage": s.name, "status": "skipped" if s.status == "skip" else
                     {"run": "done", "redo": "redone", "resume": "resumed"}[s.status],
                     "seconds": timings.get(s.name, {}).get("seconds")} for s in stages],
