@@ -259,7 +259,7 @@ def test_a_derived_task_records_what_it_keeps(world):
 
 @pytest.mark.parametrize("text, message", [
     ('only = ["hold_s"]\n', 'only: needs base = "<task>"'),
-    ('base = "pick_cupp"\nonly = ["hold_s"]\n', "base: expected the name of another task file, one of: "),
+    ('base = "pick_cupp"\nonly = ["hold_s"]\n', "base: expected the name of another task file beside it, one of: "),
     ('base = "pick_cup_real"\nonly = []\n', "only: expected a non-empty list of the base's mechanism keys, "
                                              "some of: vary.object.size.0, "),
     ('base = "pick_cup_real"\nonly = ["vary.object.mass", "cell.blur"]\n',

@@ -47,8 +47,9 @@ def derive(data: dict, path: Path) -> dict:
     base, only = data.pop("base"), data.pop("only", None)
     base_path = path.parent / f"{base}.toml" if isinstance(base, str) else None
     if base_path is None or not base_path.is_file() or base_path == path:
-        known = ", ".join(sorted(p.stem for p in path.parent.glob("*.toml") if p != path))
-        raise WorkbenchError(f"{path}: base: expected the name of another task file, one of: {known}; got {base!r}")
+        known = ", ".join(sorted(p.stem for p in path.parent.glob("*.toml") if p != path)) or f"(none in {path.parent})"
+        raise WorkbenchError(f"{path}: base: expected the name of another task file beside it, one of: {known}; "
+                             f"got {base!r}")
     own = [k for k in ("vary", "cell", "hold_s") if k in data]
     if own:
         raise WorkbenchError(f"{path}: {', '.join(own)}: a derived file keeps its base's realism through only; "
