@@ -17,6 +17,8 @@ from pathlib import Path
 from ..utils.config import load_toml
 from ..utils.errors import WorkbenchError
 
+REALISM = ("vary", "cell", "hold_s")        # a task file's keys that carry realism
+
 
 def realism_keys(data: dict, path: Path) -> list[str]:
     """Every mechanism key of a task file's data, in `only`'s spelling."""
@@ -50,7 +52,7 @@ def derive(data: dict, path: Path) -> dict:
         known = ", ".join(sorted(p.stem for p in path.parent.glob("*.toml") if p != path)) or f"(none in {path.parent})"
         raise WorkbenchError(f"{path}: base: expected the name of another task file beside it, one of: {known}; "
                              f"got {base!r}")
-    own = [k for k in ("vary", "cell", "hold_s") if k in data]
+    own = [k for k in REALISM if k in data]
     if own:
         raise WorkbenchError(f"{path}: {', '.join(own)}: a derived file keeps its base's realism through only; "
                              f"expected no {own[0]} of its own")
@@ -66,7 +68,7 @@ def derive(data: dict, path: Path) -> dict:
     if unknown:
         raise WorkbenchError(f"{path}: only: {', '.join(unknown)} not among {base_path.name}'s mechanisms; "
                              f"expected some of: {', '.join(available)}")
-    out = {k: v for k, v in source.items() if k not in ("vary", "cell", "hold_s")}
+    out = {k: v for k, v in source.items() if k not in REALISM}
     vary = {k: v for k, v in (source.get("vary") or {}).items() if f"vary.{k}" in only}
     cell = {k: v for k, v in cell_table(source.get("cell"), base_path).items() if f"cell.{k}" in only}
     out.update({"vary": vary} if vary else {})
