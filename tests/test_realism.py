@@ -64,6 +64,9 @@ def test_a_clean_scene_is_what_it_was(world):
     ("[cell]\ntable_color = [[0.5, 0.4, 0.3, 1], [0.6, 0.5, 1.4, 1]]\n", "cell.table_color[1]: expected values in [0, 1]"),
     ("[cell]\nlight_ambient = [0.5, 3]\n", "light_ambient: expected [low, high] within [0, 2]"),
     ("[cell]\nexposure = 2\n", "cell: unknown key 'exposure'"),
+    ("[cell]\nhand_camera_pitch = 0.3\n", "hand_camera_xyz, hand_camera_pitch: expected both"),
+    ("[cell]\nhand_camera_xyz = [0.07, 0, 0.5]\nhand_camera_pitch = 0.3\n",
+     "cell.hand_camera_xyz: expected values in [-0.3, 0.3], got [0.07, 0, 0.5]"),
 ])
 def test_bad_realism_settings_name_the_file_key_and_expected_range(tmp_path, extra, message):
     with pytest.raises(WorkbenchError, match=re.escape(message)) as e:
@@ -118,7 +121,8 @@ def test_delayed_noisy_frames_do_not_depend_on_when_they_are_rendered(tmp_path):
     """A rollout renders only when the policy reads; a recording renders every step: same images."""
     task = _task(tmp_path, "[cell]\ncamera_latency = [2, 4]\nframe_drop = 0.3\nimage_noise = 3.0\n"
                            "front_jitter = 0.01\nlight_azimuth = [0, 3]\nlight_specular = [0.1, 0.5]\n"
-                           "table_color = [[0.45, 0.36, 0.27, 1.0], [0.65, 0.55, 0.45, 1.0]]\n")
+                           "table_color = [[0.45, 0.36, 0.27, 1.0], [0.65, 0.55, 0.45, 1.0]]\n"
+                           "hand_camera_xyz = [0.07, 0, 0.02]\nhand_camera_pitch = 0.38\n")
     every, _ = _images(task, 7, 50)
     some, _ = _images(task, 7, 50, render_at={8, 16, 17, 33})
     assert set(some) == {0, 8, 16, 17, 33}            # the reset's observation always renders
@@ -130,6 +134,35 @@ def test_delayed_noisy_frames_do_not_depend_on_when_they_are_rendered(tmp_path):
     assert len(set(frames)) < 45 and any(b == a for a, b in zip(frames, frames[1:]))   # drops repeat a frame
     again, _ = _images(task, 7, 50)
     assert all(np.array_equal(again[t][1]["front"], every[t][1]["front"]) for t in range(50))
+
+
+def test_the_wrist_camera_goes_where_the_cell_mounts_it(tmp_path):
+    """At the URDF camera's own pose the mount sees what that camera sees; on the flange, behind
+    the housing, it sees another image, from the pose it was given, and the URDF's housing is gone."""
+    from workbench.sim.bullet import pb
+    from workbench.sim.cameras import HAND_BASE
+
+    clean, _ = _images(load_task("pick_cup"), 3, 30)
+    same, _ = _images(_task(tmp_path, "[cell]\nhand_camera_xyz = [0.05, 0, 0.101]\nhand_camera_pitch = 0.30\n"), 3, 30)
+    flange = _task(tmp_path, "[cell]\nhand_camera_xyz = [0.07, 0, 0.02]\nhand_camera_pitch = 0.38\n", "flange")
+    moved, cell = _images(flange, 3, 30)
+    assert cell.describe()["hand_camera_xyz_m"] == [0.07, 0.0, 0.02] and cell.hand_mount[1] == 0.38
+    for t in (0, 29):
+        differ = np.any(same[t][1]["hand"] != clean[t][1]["hand"], axis=2).mean()
+        assert differ < 0.01, (t, differ)       # rounding of a pose rebuilt from the URDF's numbers
+        assert np.any(moved[t][1]["hand"] != clean[t][1]["hand"], axis=2).mean() > 0.2
+    world = make_world(32)
+    try:
+        world.reset(3, flange.build)
+        view = np.asarray(world.cameras["hand"].view_matrix(world)).reshape(4, 4).T
+        eye = -view[:3, :3].T @ view[:3, 3]
+        base = world.robot.link_pose(HAND_BASE)
+        assert np.allclose(eye, base[:3, :3] @ [0.07, 0, 0.02] + base[:3, 3], atol=1e-6)
+        shapes = pb.getVisualShapeData(world.robot.id, physicsClientId=world.client)
+        housing = [v for v in shapes if v[1] == world.robot.link_index["hand_camera"]]
+        assert housing and all(v[7][3] == 0.0 for v in housing)
+    finally:
+        world.close()
 
 
 def test_noise_has_the_set_spread(tmp_path):
@@ -220,7 +253,7 @@ def test_tasks_all_is_the_papers_four_and_all_real_their_variants():
 
     assert task_list("all") == ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
     assert task_list("all-real") == ["move_pen_real", "open_lid_real", "pick_cup_real", "pick_sponge_real"]
-    assert task_list("ablation") == [f"pick_cup_only_{m}" for m in ("cameras", "height", "hold", "looks", "objects")]
+    assert task_list("ablation") == [f"pick_cup_only_{m}" for m in ("cameras", "height", "hold", "looks", "objects", "wrist")]
 
 
 def _settings(task) -> dict:

@@ -14,6 +14,7 @@ from .bullet import pb
 from .cell import CLEAN_LIGHT
 
 SIZE_RANGE = (8, 2048)          # pixels, per side: what TinyRenderer and the bags handle
+HAND_BASE = "gripper_base"      # the link a cell's wrist-camera mount is given in
 
 
 @dataclass
@@ -40,6 +41,17 @@ def default_cameras(size: int = 224) -> dict[str, CameraConfig]:
     }
 
 
+def mount_pose(xyz, pitch: float) -> np.ndarray:
+    """4x4 optical frame (z forward, x right, y down) at `xyz`, its axis tilted by `pitch` from
+    the approach axis (+z) towards -x, image "up" towards +x: the URDF's convention for its camera."""
+    c, s = np.cos(pitch), np.sin(pitch)
+    tilt = np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])      # about y by -pitch
+    turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # about z by 90 degrees
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = tilt @ turn, xyz
+    return pose
+
+
 class Camera:
     def __init__(self, name: str, config: CameraConfig):
         self.name = name
@@ -48,19 +60,24 @@ class Camera:
         self.projection = pb.computeProjectionMatrixFOV(c.fov_deg, c.width / c.height, c.near, c.far)
         self.place()
 
-    def place(self, eye_offset=None, target_offset=None, light: dict | None = None) -> None:
-        """This episode's pose (a fixed camera's eye and target moved by the offsets, m) and light
+    def place(self, eye_offset=None, target_offset=None, light: dict | None = None, mount=None) -> None:
+        """This episode's pose (a fixed camera's eye and target moved by the offsets, m; a robot
+        camera's `mount`, (xyz, pitch) in HAND_BASE's frame, instead of its URDF link) and light
         (`getCameraImage`'s light keywords); without arguments, the configured ones."""
         c = self.config
         eye = np.add(c.eye, 0.0 if eye_offset is None else eye_offset)
         target = np.add(c.target, 0.0 if target_offset is None else target_offset)
         self.fixed_view = None if c.mount else pb.computeViewMatrix(eye.tolist(), target.tolist(), (0, 0, 1))
+        self.mount = mount_pose(*mount) if mount is not None and c.mount else None
         self.light = dict(CLEAN_LIGHT if light is None else light)
 
     def view_matrix(self, world) -> tuple[float, ...]:
         if self.fixed_view is not None:
             return self.fixed_view
-        pose = world.robot.link_pose(self.config.mount)
+        if self.mount is None:
+            pose = world.robot.link_pose(self.config.mount)
+        else:
+            pose = world.robot.link_pose(HAND_BASE) @ self.mount
         eye = pose[:3, 3]
         # Optical frame: +z forward, -y up (ROS convention).
         return pb.computeViewMatrix(eye, eye + pose[:3, 2], -pose[:3, 1])

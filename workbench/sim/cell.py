@@ -3,6 +3,7 @@
     capture ─► latency (2-4 control steps, as USB cameras deliver) ─► drops (the previous frame
              again) ─► sensor noise ─► the observation's image
     per episode: the fixed camera's pose jitter, the light, the table's colour
+    per cell: where the wrist camera is mounted (a flange bracket behind the gripper's housing)
 
 Without the table every setting keeps the clean cell's value and nothing is drawn, so clean
 scenes stay bit for bit what they were. The fingertip sensors are not touched here: they keep
@@ -37,8 +38,15 @@ class CellConfig:
     light_diffuse: Span | None = None
     light_specular: Span | None = None            # glare on the objects
     table_color: ColourSpan | None = None
+    # The wrist camera's optical centre (m) in the gripper base's frame (z: the approach axis, x:
+    # the camera's side) and its optical axis' tilt (rad) from the approach axis towards the
+    # fingers; the URDF's camera (clean: [0.05, 0, 0.101], 0.30) and its drawn housing give way.
+    hand_camera_xyz: Annotated[tuple[float, float, float], Within(-0.3, 0.3)] | None = None
+    hand_camera_pitch: Annotated[float, Within(-1.2, 1.2)] | None = None
 
     def __post_init__(self):
+        if (self.hand_camera_xyz is None) != (self.hand_camera_pitch is None):
+            raise ValueError("hand_camera_xyz, hand_camera_pitch: expected both (the wrist camera's mount) or neither")
         if self.camera_latency[0] < 0:
             raise ValueError(f"camera_latency: expected control steps >= 0, got {list(self.camera_latency)}")
         for name in ("light_ambient", "light_diffuse", "light_specular"):
@@ -66,7 +74,8 @@ class CellConfig:
         if self.table_color is not None:
             u = rng.uniform()
             table = tuple(float(a + u * (b - a)) for a, b in zip(*self.table_color))
-        return CellDraw(latency, self.frame_drop, self.image_noise, offsets[0], offsets[1], light, table)
+        mount = None if self.hand_camera_xyz is None else (self.hand_camera_xyz, self.hand_camera_pitch)
+        return CellDraw(latency, self.frame_drop, self.image_noise, offsets[0], offsets[1], light, table, mount)
 
 
 @dataclass
@@ -79,6 +88,7 @@ class CellDraw:
     target_offset: np.ndarray | None = None
     light: dict | None = None
     table_color: tuple | None = None
+    hand_mount: tuple | None = None             # (xyz, pitch): the wrist camera's, as CellConfig sets it
 
     @property
     def delays_frames(self) -> bool:
@@ -95,6 +105,8 @@ class CellDraw:
                             for k, v in self.light.items()}
         if self.table_color is not None:
             out["table_color"] = [round(v, 4) for v in self.table_color]
+        if self.hand_mount is not None:
+            out["hand_camera_xyz_m"], out["hand_camera_pitch_rad"] = list(self.hand_mount[0]), self.hand_mount[1]
         return out
 
 

@@ -245,7 +245,11 @@ class World:
         colour now; latency and drops once the scene has settled (`reset`)."""
         self.cell = cell
         for cam in self.cameras.values():
-            cam.place(cell.eye_offset, cell.target_offset, cell.light)
+            cam.place(cell.eye_offset, cell.target_offset, cell.light, cell.hand_mount)
+            if cell.hand_mount is not None and cam.config.mount and self.robot is not None:
+                # The URDF's camera housing is not there: the camera sits where the cell mounts it.
+                pb.changeVisualShape(self.robot.id, self.robot.link_index[cam.config.mount], rgbaColor=[0, 0, 0, 0],
+                                     physicsClientId=self.client)
         pb.changeVisualShape(self.table, -1, rgbaColor=list(cell.table_color or CLEAN_TABLE_COLOR),
                              physicsClientId=self.client)
 
