@@ -253,7 +253,7 @@ def test_tasks_all_is_the_papers_four_and_all_real_their_variants():
 
     assert task_list("all") == ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
     assert task_list("all-real") == ["move_pen_real", "open_lid_real", "pick_cup_real", "pick_sponge_real"]
-    assert task_list("ablation") == [f"pick_cup_only_{m}" for m in ("cameras", "height", "hold", "looks", "objects", "wrist")]
+    assert task_list("ablation") == [f"pick_cup_only_{m}" for m in ("cameras", "height", "hold", "looks", "objects")]
 
 
 def _settings(task) -> dict:
