@@ -3,7 +3,7 @@
     capture ─► latency (2-4 control steps, as USB cameras deliver) ─► drops (the previous frame
              again) ─► sensor noise ─► the observation's image
     per episode: the fixed camera's pose jitter, the light, the table's colour
-    per cell: where the wrist camera is mounted (a flange bracket behind the gripper's housing)
+    per cell: where the wrist camera is mounted (e.g. on a flange bracket beside the gripper's housing)
 
 Without the table every setting keeps the clean cell's value and nothing is drawn, so clean
 scenes stay bit for bit what they were. The fingertip sensors are not touched here: they keep

@@ -57,8 +57,7 @@ def task_name(text: str) -> str:
 
 GROUPS = {   # --tasks keywords: which task files each names
     "all": lambda t: not t.realistic,                          # the clean scenes: the paper's four tasks
-    "all-real": lambda t: bool(t.variation and t.cell and t.hold_s) and not t.derived,   # their variants:
-                                                               # realistic in every mechanism
+    "all-real": lambda t: bool(t.variation and t.cell and t.hold_s) and not t.derived,  # their variants
     "ablation": lambda t: bool(t.derived),                     # the variants' mechanisms, some at a time
 }
 
