@@ -79,15 +79,16 @@ def _analyze(plan: RunPlan, stage: Stage) -> None:
     holdout = plan.layout.holdout(method, seed, plan.cfg.ordered)
     inputs = plan.analyze_inputs(method, seed)
     spec = inputs["holdout"]
-    use = holdout if spec["in_contact"] else None       # the probe needs rollouts that reached contact
+    # The holdout probe's refit is cross-validated by rollout: it needs two that reached contact.
+    use = holdout if spec["in_contact"] >= 2 else None
     try:
         result = analyze(plan.layout.pretrain(method, seed), plan.layout.probe_data, use)
     except WorkbenchError as e:     # the probes need what some data lacks; the success tables do not
         plan.notes.append(f"analyze {method} s{seed} not possible: {e}")
         return
     if use is None:
-        result["notes"].append(f"holdout probe skipped: none of the {spec['episodes']} rollouts in "
-                               f"{holdout} reached contact")
+        result["notes"].append(f"holdout probe skipped: {spec['in_contact']} of the {spec['episodes']} rollouts "
+                               f"in {holdout} reached contact (it needs 2)")
     result["pipeline"] = inputs
     path = plan.layout.analyze(method, seed)
     path.parent.mkdir(parents=True, exist_ok=True)
