@@ -275,3 +275,12 @@ def test_eval_min_success_and_junit(tiny_policy, tmp_path, capsys):
     assert props["seed"] == "1000" and props["steps"] == "20"
     assert main(args + ["--min-success", "0"]) == 0            # a floor that holds: exit 0
     assert error_lines(capsys.readouterr().err) == []
+
+
+def test_an_empty_table_iii_says_why():
+    from workbench.experiment.report import _probe_lines
+
+    failed = _probe_lines({"probes": {}, "conditions": ["vision", "propra"]}, "pick_cup", "pick_cup")
+    assert "Not computed: the probes failed (Notes)." in failed
+    none = _probe_lines({"probes": {}, "conditions": ["vision"]}, "pick_cup", "pick_cup")
+    assert any(line.startswith("Not run: it needs a pretraining condition") for line in none)

@@ -135,6 +135,8 @@ def _probe_lines(r: dict, task: str, paper_task: str) -> list[str]:
     probes = r["probes"]
     lines = ["## Table III: time to contact before contact, R² from the frozen proximity embedding", ""]
     if not probes:
+        if any(c in ("propra", "image", "image-pair") for c in r["conditions"]):
+            return lines + ["Not computed: the probes failed (Notes).", ""]
         return lines + ["Not run: it needs a pretraining condition (`image`, `image-pair` or `propra`).", ""]
     paper_ttc = r["paper"]["ttc_r2"] or {}
     first = next(iter(probes.values()))
