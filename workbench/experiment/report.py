@@ -3,6 +3,7 @@ the summary `workbench run` prints, both from results.json's content."""
 
 from __future__ import annotations
 
+from .config import CONDITIONS
 from .paper import PAPER_SUCCESS_AVG
 
 NAMES = {"propra": "PROPRA", "image": "Image", "image-pair": "Image + pair", "untrained": "No pretr.", "raw": "Raw"}
@@ -135,7 +136,7 @@ def _probe_lines(r: dict, task: str, paper_task: str) -> list[str]:
     probes = r["probes"]
     lines = ["## Table III: time to contact before contact, R² from the frozen proximity embedding", ""]
     if not probes:
-        if any(c in ("propra", "image", "image-pair") for c in r["conditions"]):
+        if any(CONDITIONS[c].method for c in r["conditions"]):
             return lines + ["Not computed: the probes failed (Notes).", ""]
         return lines + ["Not run: it needs a pretraining condition (`image`, `image-pair` or `propra`).", ""]
     paper_ttc = r["paper"]["ttc_r2"] or {}
