@@ -67,6 +67,10 @@ def test_a_clean_scene_is_what_it_was(world):
     ("[cell]\nhand_camera_pitch = 0.3\n", "hand_camera_xyz, hand_camera_pitch: expected both"),
     ("[cell]\nhand_camera_xyz = [0.07, 0, 0.5]\nhand_camera_pitch = 0.3\n",
      "cell.hand_camera_xyz: expected values in [-0.3, 0.3], got [0.07, 0, 0.5]"),
+    ("[cell]\ndistractors = [4, 1]\n", "cell.distractors: expected [low, high] with low <= high, got [4, 1]"),
+    ("[cell]\ndistractors = [0, 20]\n", "cell.distractors: expected values in [0, 8], got [0, 20]"),
+    ("[cell]\ndistractors = [1, 2.5]\n", "cell.distractors[1]: expected an integer, got float 2.5"),
+    ("[cell]\ndistractor_size = [0.02, 0.5]\n", "cell.distractor_size: expected values in [0.01, 0.1]"),
 ])
 def test_bad_realism_settings_name_the_file_key_and_expected_range(tmp_path, extra, message):
     with pytest.raises(WorkbenchError, match=re.escape(message)) as e:
@@ -115,6 +119,41 @@ def test_latency_delivers_the_capture_of_latency_steps_before(tmp_path):
         for cam in images:
             assert np.array_equal(images[cam], clean[frame][1][cam]), (t, cam)
     assert not np.array_equal(late[40][1]["hand"], clean[40][1]["hand"])     # the arm moves meanwhile
+
+
+def test_latency_delays_the_distractors_with_the_scene(tmp_path):
+    """The mirror world that renders delayed frames holds the same distractors, where they stand."""
+    clutter = "[cell]\ndistractors = [3, 3]\n"
+    now, _ = _images(_task(tmp_path, clutter, "now"), 5, 12)
+    late, cell = _images(_task(tmp_path, clutter + "camera_latency = [2, 2]\n", "late"), 5, 12)
+    assert len(cell.distractors) == 3
+    for t in range(2, 12):
+        assert all(np.array_equal(late[t][1][cam], now[t - 2][1][cam]) for cam in now[0][1]), t
+    plain, _ = _images(load_task("pick_cup"), 5, 1)
+    assert not np.array_equal(plain[0][1]["front"], now[0][1]["front"])       # they are seen
+
+
+def test_distractors_stand_on_the_bench_clear_of_the_task_and_of_each_other(world, tmp_path):
+    from workbench.sim.bullet import pb
+
+    task = _task(tmp_path, "[cell]\ndistractors = [2, 4]\ndistractor_clearance = 0.08\n")
+    drawn = []
+    for seed in (5, 5, 6, 7, 8):
+        world.reset(seed, task.build)
+        record = world.cell.describe()["distractors"]
+        drawn.append(record)
+        assert 2 <= len(world.distractors) == len(record) <= 4
+        for body, d in zip(world.distractors, record):
+            pos, _ = world.body_pose(body)
+            assert np.allclose(pos[:2], d["xy_m"], atol=2e-3) and abs(pos[2]) < 2e-3       # standing, not knocked
+            assert not pb.getClosestPoints(body, world.objects["object"], 0.079, physicsClientId=world.client)
+            assert not pb.getClosestPoints(body, world.robot.id, 0.05, physicsClientId=world.client)
+            assert 0.02 <= d["size_m"] <= 0.045 and 0.03 <= d["height_m"] <= 0.10
+        for a, b in zip(world.distractors, world.distractors[1:]):
+            assert not pb.getClosestPoints(a, b, 0.005, physicsClientId=world.client)
+    assert drawn[0] == drawn[1] != drawn[2]
+    world.reset(5, load_task("pick_cup").build)
+    assert world.distractors == [] and "distractors" not in world.cell.describe()
 
 
 def test_delayed_noisy_frames_do_not_depend_on_when_they_are_rendered(tmp_path):

@@ -16,7 +16,8 @@ from workbench.utils.errors import WorkbenchError
 from workbench.utils.paths import TASKS_DIR
 
 CLEAN = ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
-REALISTIC = ["move_pen_real", "open_lid_real", "pick_cup_flange", "pick_cup_real", "pick_sponge_real"]
+REALISTIC = ["move_pen_real", "open_lid_real", "pick_cup_distractors", "pick_cup_flange", "pick_cup_real",
+             "pick_sponge_real"]
 TASKS = sorted(CLEAN + REALISTIC)
 ABLATION = [f"pick_cup_only_{m}" for m in ("cameras", "height", "hold", "looks", "objects")]
 
@@ -66,7 +67,7 @@ def test_objects_start_clear_of_each_other_and_the_robot(world, name):
     task = load_task(name)
     for seed in range(12):
         world.reset(seed, task.build)
-        bodies = list(world.objects.values())
+        bodies = list(world.objects.values()) + world.distractors
         for body in bodies:
             assert not pb.getClosestPoints(body, world.robot.id, 0.01, physicsClientId=world.client)
         for a, b in itertools.combinations(bodies, 2):

@@ -2,7 +2,8 @@
 
     capture ─► latency (2-4 control steps, as USB cameras deliver) ─► drops (the previous frame
              again) ─► sensor noise ─► the observation's image
-    per episode: the fixed camera's pose jitter, the light, the table's colour
+    per episode: the fixed camera's pose jitter, the light, the table's colour, other things on
+                 the bench (distractors: boxes and cylinders of any colour, clear of the task's objects)
     per cell: where the wrist camera is mounted (e.g. on a flange bracket beside the gripper's housing)
 
 Without the table every setting keeps the clean cell's value and nothing is drawn, so clean
@@ -19,11 +20,17 @@ from typing import Annotated
 
 import numpy as np
 
-from ..utils.config import ColourSpan, IntSpan, Span, Unit, Within
+from ..utils.config import ColourSpan, IntSpan, Ordered, Span, Unit, Within
 
 # TinyRenderer's defaults, which the clean cell renders with.
 CLEAN_LIGHT = {"lightDirection": (0.4, -0.3, 1.0)}
 CLEAN_TABLE_COLOR = (0.55, 0.45, 0.35, 1.0)
+# Distractors stand on the table area the arm works over (m, world frame), are dynamic (a policy
+# may knock them over) and draw their colours per channel from DISTRACTOR_SHADES.
+BENCH_X, BENCH_Y = (0.30, 0.75), (-0.35, 0.35)
+DISTRACTOR_SHADES = (0.1, 0.95)
+DISTRACTOR_GAP = 0.01       # m between two distractors' footprints
+PLACE_TRIES = 50            # positions tried per distractor before the bench counts as full
 
 
 @dataclass
@@ -43,6 +50,15 @@ class CellConfig:
     # fingers; the URDF's camera (clean: [0.05, 0, 0.101], 0.30) and its drawn housing give way.
     hand_camera_xyz: Annotated[tuple[float, float, float], Within(-0.3, 0.3)] | None = None
     hand_camera_pitch: Annotated[float, Within(-1.2, 1.2)] | None = None
+    # Other things on the bench, per episode: a count, their half-width (box) or radius
+    # (cylinder), their height, and how far (m) their footprints stay from the task's objects'
+    # (2F-140 fingers open 7 cm either side of the tool axis: the expert's grasp stays clear).
+    distractors: Annotated[tuple[int, int], Ordered(), Within(0, 8)] = (0, 0)
+    distractor_size: Annotated[tuple[float, float], Ordered(), Within(0.01, 0.1)] = (0.02, 0.045)
+    distractor_height: Annotated[tuple[float, float], Ordered(), Within(0.01, 0.2)] = (0.03, 0.10)
+    distractor_clearance: Annotated[float, Within(0.0, 0.3)] = 0.08
+    distractor_mass: Annotated[float, Within(0.01, 5.0)] = 0.3        # kg
+    distractor_reflectivity: Unit = 0.6
 
     def __post_init__(self):
         if (self.hand_camera_xyz is None) != (self.hand_camera_pitch is None):
@@ -54,8 +70,9 @@ class CellConfig:
             if span is not None and not 0.0 <= span[0] <= span[1] <= 2.0:
                 raise ValueError(f"{name}: expected [low, high] within [0, 2], got {list(span)}")
 
-    def draw(self, rng: np.random.Generator) -> "CellDraw":
-        """One episode's cell; draws only what the table sets, in a fixed order."""
+    def draw(self, rng: np.random.Generator, keep_clear: tuple = ()) -> "CellDraw":
+        """One episode's cell; draws only what the table sets, in a fixed order. `keep_clear`:
+        discs (x, y, radius) that distractors stay `distractor_clearance` away from."""
         lo, hi = self.camera_latency
         latency = int(rng.integers(lo, hi + 1)) if hi > lo else lo
         offsets = rng.uniform(-1, 1, (2, 3)) * self.front_jitter if self.front_jitter else np.zeros((2, 3))
@@ -75,7 +92,51 @@ class CellConfig:
             u = rng.uniform()
             table = tuple(float(a + u * (b - a)) for a, b in zip(*self.table_color))
         mount = None if self.hand_camera_xyz is None else (self.hand_camera_xyz, self.hand_camera_pitch)
-        return CellDraw(latency, self.frame_drop, self.image_noise, offsets[0], offsets[1], light, table, mount)
+        distractors = self._distractors(rng, keep_clear) if self.distractors[1] else ()
+        return CellDraw(latency, self.frame_drop, self.image_noise, offsets[0], offsets[1], light, table, mount,
+                        distractors, self.distractor_mass, self.distractor_reflectivity)
+
+    def _distractors(self, rng: np.random.Generator, keep_clear) -> tuple["Distractor", ...]:
+        """Up to the drawn count, each where it clears `keep_clear` and the others (fewer where
+        the bench is full; the episode record says how many stood)."""
+        clear = [(x, y, r + self.distractor_clearance) for x, y, r in keep_clear]
+        placed: list[Distractor] = []
+        for _ in range(int(rng.integers(self.distractors[0], self.distractors[1] + 1))):
+            shape = "box" if rng.random() < 0.5 else "cylinder"
+            size, height = float(rng.uniform(*self.distractor_size)), float(rng.uniform(*self.distractor_height))
+            color = tuple(float(v) for v in rng.uniform(*DISTRACTOR_SHADES, 3)) + (1.0,)
+            yaw = float(rng.uniform(-math.pi, math.pi))
+            radius = size * (math.sqrt(2) if shape == "box" else 1.0)
+            discs = clear + [(d.x, d.y, d.radius + DISTRACTOR_GAP) for d in placed]
+            for _ in range(PLACE_TRIES):
+                x, y = float(rng.uniform(*BENCH_X)), float(rng.uniform(*BENCH_Y))
+                if all(math.hypot(x - cx, y - cy) > radius + cr for cx, cy, cr in discs):
+                    placed.append(Distractor(shape, x, y, yaw, size, height, color))
+                    break
+        return tuple(placed)
+
+
+@dataclass(frozen=True)
+class Distractor:
+    """One thing on the bench besides the task's objects: a box (half-width `size`) or a
+    cylinder (radius `size`), standing on the table."""
+    shape: str
+    x: float
+    y: float
+    yaw: float
+    size: float
+    height: float
+    color: tuple
+
+    @property
+    def radius(self) -> float:
+        """Its footprint's, a disc about (x, y)."""
+        return self.size * (math.sqrt(2) if self.shape == "box" else 1.0)
+
+    def describe(self) -> dict:
+        return {"shape": self.shape, "xy_m": [round(self.x, 4), round(self.y, 4)], "yaw_rad": round(self.yaw, 4),
+                "size_m": round(self.size, 4), "height_m": round(self.height, 4),
+                "color": [round(v, 3) for v in self.color]}
 
 
 @dataclass
@@ -89,6 +150,9 @@ class CellDraw:
     light: dict | None = None
     table_color: tuple | None = None
     hand_mount: tuple | None = None             # (xyz, pitch): the wrist camera's, as CellConfig sets it
+    distractors: tuple[Distractor, ...] = ()
+    distractor_mass: float = 0.3
+    distractor_reflectivity: float = 0.6
 
     @property
     def delays_frames(self) -> bool:
@@ -107,6 +171,8 @@ class CellDraw:
             out["table_color"] = [round(v, 4) for v in self.table_color]
         if self.hand_mount is not None:
             out["hand_camera_xyz_m"], out["hand_camera_pitch_rad"] = list(self.hand_mount[0]), self.hand_mount[1]
+        if self.distractors:
+            out["distractors"] = [d.describe() for d in self.distractors]
         return out
 
 

@@ -40,6 +40,7 @@ from .snapshot import apply_snapshot, snapshot
 HOME_JOINTS = (2.87172, -1.59276, 1.65092, -1.62896, -1.57079, 1.30093)
 GRIPPER_MAX = 0.14   # m, fully open (2F-140 stroke)
 TABLE_TOP = 0.0      # m, z of the table surface
+ROBOT_KEEPOUT = 0.20  # m, radius of the disc around the robot base where nothing starts
 
 
 @dataclass
@@ -150,8 +151,10 @@ class World:
         self.seed = seed
         self.table = self.add_box((0.8, 0.8, 0.025), (0.3, 0.0, TABLE_TOP - 0.025), mass=0.0, color=CLEAN_TABLE_COLOR,
                                   reflectivity=c.table_reflectivity, friction=0.6)
+        self.distractors = []
         self.apply_cell(CellDraw())
         self.objects: dict[str, int] = {}     # task objects by name, filled by the scene builder
+        self.distractors: list[int] = []      # other things on the bench, as the cell places them
         self.robot = Robot(cl, c.urdf)
         self._reflectivity[self.robot.id] = c.robot_reflectivity
         self.home = np.array(c.home, dtype=float)
@@ -252,6 +255,21 @@ class World:
                                      physicsClientId=self.client)
         pb.changeVisualShape(self.table, -1, rgbaColor=list(cell.table_color or CLEAN_TABLE_COLOR),
                              physicsClientId=self.client)
+        for d in cell.distractors:
+            part = (Part("box", (d.size, d.size, d.height / 2), (0.0, 0.0, d.height / 2)) if d.shape == "box"
+                    else Part("cylinder", (d.size, d.height), (0.0, 0.0, d.height / 2)))
+            self.distractors.append(self.add_body([part], (d.x, d.y, TABLE_TOP), (0.0, 0.0, np.sin(d.yaw / 2),
+                                                  np.cos(d.yaw / 2)), mass=cell.distractor_mass, color=d.color,
+                                                  reflectivity=cell.distractor_reflectivity))
+
+    def footprints(self) -> tuple[tuple[float, float, float], ...]:
+        """Discs (x, y, radius; m) that the task's objects and the robot's base stand on: where
+        the cell's distractors may not."""
+        out = [(0.0, 0.0, ROBOT_KEEPOUT)]
+        for body in self.objects.values():
+            lo, hi = pb.getAABB(body, physicsClientId=self.client)
+            out.append(((lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, float(np.hypot(hi[0] - lo[0], hi[1] - lo[1]) / 2)))
+        return tuple(out)
 
     def _start_frame_clock(self, seed: int, scene) -> None:
         self._clock = None
@@ -403,8 +421,9 @@ class World:
         return out
 
     def finger_contacts(self) -> dict[str, list[str]]:
-        """What each finger ("left", "right") touches now: task objects by name, or "table"."""
-        names = {body: name for name, body in self.objects.items()} | {self.table: "table"}
+        """What each finger ("left", "right") touches now: task objects by name, "table" or "distractor"."""
+        names = ({body: name for name, body in self.objects.items()} | {self.table: "table"}
+                 | {body: "distractor" for body in self.distractors})
         contacts = pb.getContactPoints(bodyA=self.robot.id, physicsClientId=self.client)
         out = {}
         for side in ("left", "right"):

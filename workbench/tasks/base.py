@@ -25,14 +25,11 @@ import numpy as np
 
 from ..devices.scripted import ScriptedExpert
 from ..sim.cell import CellConfig
-from ..sim.world import World, WorldConfig
+from ..sim.world import ROBOT_KEEPOUT, World, WorldConfig
 from ..utils.config import IntSpan, Span, Within, from_dict
 from ..utils.errors import WorkbenchError
 from .derive import cell_table
 from .variation import Variation
-
-# Keep-out disc around the robot base (m, world frame): objects never start there.
-ROBOT_KEEPOUT = 0.20
 
 
 @dataclass
@@ -147,7 +144,7 @@ class Task(abc.ABC):
                                    else (self.file_config, {}))
         self.place(world, rng)
         if self.cell is not None:
-            world.apply_cell(self.cell.draw(rng))
+            world.apply_cell(self.cell.draw(rng, world.footprints()))
 
     @abc.abstractmethod
     def place(self, world: World, rng: np.random.Generator) -> None:
