@@ -71,6 +71,8 @@ def test_a_clean_scene_is_what_it_was(world):
     ("[cell]\ndistractors = [0, 20]\n", "cell.distractors: expected values in [0, 8], got [0, 20]"),
     ("[cell]\ndistractors = [1, 2.5]\n", "cell.distractors[1]: expected an integer, got float 2.5"),
     ("[cell]\ndistractor_size = [0.02, 0.5]\n", "cell.distractor_size: expected values in [0.01, 0.1]"),
+    ("[cell]\ntable_grain = [0.5, 1.5]\n", "cell.table_grain: expected values in [0, 1], got [0.5, 1.5]"),
+    ("[cell]\nobject_print = [0.8, 0.2]\n", "cell.object_print: expected [low, high] with low <= high"),
 ])
 def test_bad_realism_settings_name_the_file_key_and_expected_range(tmp_path, extra, message):
     with pytest.raises(WorkbenchError, match=re.escape(message)) as e:
@@ -121,16 +123,22 @@ def test_latency_delivers_the_capture_of_latency_steps_before(tmp_path):
     assert not np.array_equal(late[40][1]["hand"], clean[40][1]["hand"])     # the arm moves meanwhile
 
 
-def test_latency_delays_the_distractors_with_the_scene(tmp_path):
-    """The mirror world that renders delayed frames holds the same distractors, where they stand."""
-    clutter = "[cell]\ndistractors = [3, 3]\n"
+def test_latency_delays_the_distractors_and_textures_with_the_scene(tmp_path):
+    """The mirror world that renders delayed frames holds the same distractors, where they stand,
+    and the same textures; the same seed paints the same ones."""
+    clutter = "[cell]\ndistractors = [3, 3]\ntable_grain = [0.2, 0.4]\nobject_print = [0.5, 0.8]\n"
     now, _ = _images(_task(tmp_path, clutter, "now"), 5, 12)
     late, cell = _images(_task(tmp_path, clutter + "camera_latency = [2, 2]\n", "late"), 5, 12)
-    assert len(cell.distractors) == 3
+    assert len(cell.distractors) == 3 and 0.2 <= cell.table_grain[0] <= 0.4 and 0.5 <= cell.object_print[0] <= 0.8
     for t in range(2, 12):
         assert all(np.array_equal(late[t][1][cam], now[t - 2][1][cam]) for cam in now[0][1]), t
     plain, _ = _images(load_task("pick_cup"), 5, 1)
-    assert not np.array_equal(plain[0][1]["front"], now[0][1]["front"])       # they are seen
+    grain, _ = _images(_task(tmp_path, "[cell]\ntable_grain = [0.3, 0.3]\n", "grain"), 5, 1)
+    printed, _ = _images(_task(tmp_path, "[cell]\nobject_print = [0.8, 0.8]\n", "printed"), 5, 1)
+    for seen in (now, grain, printed):                                          # each is seen
+        assert not np.array_equal(plain[0][1]["front"], seen[0][1]["front"])
+    table = np.abs(grain[0][1]["hand"].astype(int) - plain[0][1]["hand"]).max(axis=2) > 8
+    assert table.mean() > 0.3                                                    # the grain is on the table
 
 
 def test_distractors_stand_on_the_bench_clear_of_the_task_and_of_each_other(world, tmp_path):

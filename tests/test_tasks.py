@@ -17,7 +17,7 @@ from workbench.utils.paths import TASKS_DIR
 
 CLEAN = ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
 REALISTIC = ["move_pen_real", "open_lid_real", "pick_cup_distractors", "pick_cup_flange", "pick_cup_real",
-             "pick_sponge_real"]
+             "pick_cup_textures", "pick_sponge_real"]
 TASKS = sorted(CLEAN + REALISTIC)
 ABLATION = [f"pick_cup_only_{m}" for m in ("cameras", "height", "hold", "looks", "objects")]
 

@@ -2,8 +2,9 @@
 
     capture ─► latency (2-4 control steps, as USB cameras deliver) ─► drops (the previous frame
              again) ─► sensor noise ─► the observation's image
-    per episode: the fixed camera's pose jitter, the light, the table's colour, other things on
-                 the bench (distractors: boxes and cylinders of any colour, clear of the task's objects)
+    per episode: the fixed camera's pose jitter, the light, the table's colour and wood grain,
+                 printed patterns on the objects (`textures.py`), other things on the bench
+                 (distractors: boxes and cylinders of any colour, clear of the task's objects)
     per cell: where the wrist camera is mounted (e.g. on a flange bracket beside the gripper's housing)
 
 Without the table every setting keeps the clean cell's value and nothing is drawn, so clean
@@ -59,6 +60,10 @@ class CellConfig:
     distractor_clearance: Annotated[float, Within(0.0, 0.3)] = 0.08
     distractor_mass: Annotated[float, Within(0.01, 5.0)] = 0.3        # kg
     distractor_reflectivity: Unit = 0.6
+    # Textures, per episode: a wood grain on the table top (how much darker its dark stripes are)
+    # and printed bands on the task's objects (how much of another colour they mix in).
+    table_grain: Annotated[tuple[float, float], Ordered(), Within(0.0, 1.0)] | None = None
+    object_print: Annotated[tuple[float, float], Ordered(), Within(0.0, 1.0)] | None = None
 
     def __post_init__(self):
         if (self.hand_camera_xyz is None) != (self.hand_camera_pitch is None):
@@ -93,8 +98,10 @@ class CellConfig:
             table = tuple(float(a + u * (b - a)) for a, b in zip(*self.table_color))
         mount = None if self.hand_camera_xyz is None else (self.hand_camera_xyz, self.hand_camera_pitch)
         distractors = self._distractors(rng, keep_clear) if self.distractors[1] else ()
+        grain, prints = ((float(rng.uniform(*span)), int(rng.integers(2**31))) if span else None
+                         for span in (self.table_grain, self.object_print))
         return CellDraw(latency, self.frame_drop, self.image_noise, offsets[0], offsets[1], light, table, mount,
-                        distractors, self.distractor_mass, self.distractor_reflectivity)
+                        distractors, self.distractor_mass, self.distractor_reflectivity, grain, prints)
 
     def _distractors(self, rng: np.random.Generator, keep_clear) -> tuple["Distractor", ...]:
         """Up to the drawn count, each where it clears `keep_clear` and the others (fewer where
@@ -153,6 +160,8 @@ class CellDraw:
     distractors: tuple[Distractor, ...] = ()
     distractor_mass: float = 0.3
     distractor_reflectivity: float = 0.6
+    table_grain: tuple[float, int] | None = None        # (contrast, texture seed)
+    object_print: tuple[float, int] | None = None
 
     @property
     def delays_frames(self) -> bool:
@@ -173,6 +182,10 @@ class CellDraw:
             out["hand_camera_xyz_m"], out["hand_camera_pitch_rad"] = list(self.hand_mount[0]), self.hand_mount[1]
         if self.distractors:
             out["distractors"] = [d.describe() for d in self.distractors]
+        for name in ("table_grain", "object_print"):
+            if getattr(self, name) is not None:
+                contrast, seed = getattr(self, name)
+                out[name] = {"contrast": round(contrast, 4), "seed": seed}
         return out
 
 

@@ -35,6 +35,7 @@ from .kinematics import rotvec_to_matrix, solve_ik, tool_pose
 from .robot import Robot
 from .sensors import SampleBuffer, SensorModality, default_sensors
 from .snapshot import apply_snapshot, snapshot
+from . import textures
 
 # Home: TCP 0.5 m in front of the base, 0.3 m above the table, pointing down, fingers along y.
 HOME_JOINTS = (2.87172, -1.59276, 1.65092, -1.62896, -1.57079, 1.30093)
@@ -244,8 +245,9 @@ class World:
 
     # --- the cell -------------------------------------------------------------------------
     def apply_cell(self, cell: CellDraw) -> None:
-        """This episode's cell (a task's scene builder calls it): light, camera pose, table
-        colour now; latency and drops once the scene has settled (`reset`)."""
+        """This episode's cell (a task's scene builder calls it, after placing the objects):
+        light, camera pose, table colour, textures and distractors now; latency and drops once
+        the scene has settled (`reset`)."""
         self.cell = cell
         for cam in self.cameras.values():
             cam.place(cell.eye_offset, cell.target_offset, cell.light, cell.hand_mount)
@@ -255,6 +257,14 @@ class World:
                                      physicsClientId=self.client)
         pb.changeVisualShape(self.table, -1, rgbaColor=list(cell.table_color or CLEAN_TABLE_COLOR),
                              physicsClientId=self.client)
+        if cell.table_grain is not None:
+            textures.apply(self.client, self.table, textures.grain(cell.table_color or CLEAN_TABLE_COLOR,
+                                                                   *cell.table_grain))
+        if cell.object_print is not None:
+            contrast, seed = cell.object_print
+            for k, body in enumerate(self.objects.values()):
+                color = pb.getVisualShapeData(body, physicsClientId=self.client)[0][7]
+                textures.apply(self.client, body, textures.bands(color, contrast, seed + k))
         for d in cell.distractors:
             part = (Part("box", (d.size, d.size, d.height / 2), (0.0, 0.0, d.height / 2)) if d.shape == "box"
                     else Part("cylinder", (d.size, d.height), (0.0, 0.0, d.height / 2)))
