@@ -152,10 +152,9 @@ class World:
         self.seed = seed
         self.table = self.add_box((0.8, 0.8, 0.025), (0.3, 0.0, TABLE_TOP - 0.025), mass=0.0, color=CLEAN_TABLE_COLOR,
                                   reflectivity=c.table_reflectivity, friction=0.6)
-        self.distractors = []
-        self.apply_cell(CellDraw())
         self.objects: dict[str, int] = {}     # task objects by name, filled by the scene builder
         self.distractors: list[int] = []      # other things on the bench, as the cell places them
+        self.apply_cell(CellDraw())
         self.robot = Robot(cl, c.urdf)
         self._reflectivity[self.robot.id] = c.robot_reflectivity
         self.home = np.array(c.home, dtype=float)
