@@ -1,5 +1,6 @@
 """A real cell's realism in task files: `[vary]`, `[cell]` and `hold_s`; each checked on its own."""
 
+import itertools
 import re
 
 import numpy as np
@@ -157,7 +158,7 @@ def test_distractors_stand_on_the_bench_clear_of_the_task_and_of_each_other(worl
             assert not pb.getClosestPoints(body, world.objects["object"], 0.079, physicsClientId=world.client)
             assert not pb.getClosestPoints(body, world.robot.id, 0.05, physicsClientId=world.client)
             assert 0.02 <= d["size_m"] <= 0.045 and 0.03 <= d["height_m"] <= 0.10
-        for a, b in zip(world.distractors, world.distractors[1:]):
+        for a, b in itertools.combinations(world.distractors, 2):
             assert not pb.getClosestPoints(a, b, 0.005, physicsClientId=world.client)
     assert drawn[0] == drawn[1] != drawn[2]
     world.reset(5, load_task("pick_cup").build)
