@@ -113,7 +113,7 @@ class CellConfig:
             size, height = float(rng.uniform(*self.distractor_size)), float(rng.uniform(*self.distractor_height))
             color = tuple(float(v) for v in rng.uniform(*DISTRACTOR_SHADES, 3)) + (1.0,)
             yaw = float(rng.uniform(-math.pi, math.pi))
-            radius = size * (math.sqrt(2) if shape == "box" else 1.0)
+            radius = footprint_radius(shape, size)
             discs = clear + [(d.x, d.y, d.radius + DISTRACTOR_GAP) for d in placed]
             for _ in range(PLACE_TRIES):
                 x, y = float(rng.uniform(*BENCH_X)), float(rng.uniform(*BENCH_Y))
@@ -121,6 +121,11 @@ class CellConfig:
                     placed.append(Distractor(shape, x, y, yaw, size, height, color))
                     break
         return tuple(placed)
+
+
+def footprint_radius(shape: str, size: float) -> float:
+    """The radius of the disc about its centre that a distractor of `shape` and `size` stands in."""
+    return size * (math.sqrt(2) if shape == "box" else 1.0)
 
 
 @dataclass(frozen=True)
@@ -137,8 +142,7 @@ class Distractor:
 
     @property
     def radius(self) -> float:
-        """Its footprint's, a disc about (x, y)."""
-        return self.size * (math.sqrt(2) if self.shape == "box" else 1.0)
+        return footprint_radius(self.shape, self.size)
 
     def describe(self) -> dict:
         return {"shape": self.shape, "xy_m": [round(self.x, 4), round(self.y, 4)], "yaw_rad": round(self.yaw, 4),
