@@ -6,8 +6,8 @@ Tasks cost N, methods cost M: nothing outside this package knows which task is r
 
 A task file may also carry the realism of a real cell, each a mechanism of its own that every
 task kind takes: `[vary]` (any of the config's numbers and colours drawn per episode,
-`variation.py`), `[cell]` (cameras, light and table, `sim/cell.py`; or `cell = "lab"`, the shared
-`tasks/cells/lab.toml`) and `hold_s` (success needs the predicate to have held that long: a
+`variation.py`), `[cell]` (cameras, light, table, textures and distractors, `sim/cell.py`; or
+`cell = "lab"`, the shared `tasks/cells/lab.toml`) and `hold_s` (success needs the predicate to have held that long: a
 grasp that slips fails). A realistic variant is a task file of its own (`pick_cup_real`), so
 the clean scene keeps its name and its results; a file with `base` and `only` keeps some of a
 variant's mechanisms (an ablation, `derive.py`).
