@@ -9,7 +9,6 @@ offsets come from the episode's seed.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,25 +51,11 @@ class Grip:
 
 
 @dataclass
-class Squeeze:
-    """Close the gripper command by `rate` (m) a step, holding still, until `force()` (N) reaches
-    `target`: the grasp of a fragile object, firm enough to lift and gentle enough not to crush.
-    Later segments keep the grip: a step whose force has fallen below `keep` x target closes by
-    `rate` again (the wall relaxes, the load shifts when lifting). The expert reads the
-    simulator's contact force, as an operator watches the cup's wall give and the cup slip."""
-    target: float
-    rate: float
-    force: Callable[[], float]
-    max_steps: int = 150
-    keep: float = 0.8
-
-
-@dataclass
 class Wait:
     steps: int
 
 
-Segment = Move | Grip | Squeeze | Wait
+Segment = Move | Grip | Wait
 
 
 class ScriptedExpert(Device):
@@ -88,15 +73,12 @@ class ScriptedExpert(Device):
         self.gripper = GRIPPER_MAX
         self.grip_from = GRIPPER_MAX
         self.noise = np.zeros(3)
-        self.squeeze: Squeeze | None = None      # the grip to keep, once a Squeeze has closed
 
     @property
     def done(self) -> bool:
         return self.index >= len(self.plan)
 
     def _advance(self) -> None:
-        if isinstance(self.plan[self.index], Squeeze):
-            self.squeeze = self.plan[self.index]
         self.index += 1
         self.steps_in_segment = 0
         self.grip_from = self.gripper
@@ -107,8 +89,6 @@ class ScriptedExpert(Device):
             rot = rotvec_to_matrix(obs.state[3:6])
             ang = np.linalg.norm(matrix_to_rotvec(down_rotation(seg.yaw) @ rot.T))
             return (err < seg.tol and ang < 0.03) or self.steps_in_segment >= seg.max_steps
-        if isinstance(seg, Squeeze):
-            return seg.force() >= seg.target or self.steps_in_segment >= seg.max_steps
         return self.steps_in_segment >= seg.steps
 
     def get_action(self, obs: Observation) -> TwistCommand:
@@ -134,8 +114,4 @@ class ScriptedExpert(Device):
         elif isinstance(seg, Grip):
             frac = min(1.0, self.steps_in_segment / max(seg.steps, 1))
             self.gripper = float(np.clip(self.grip_from + frac * (seg.opening - self.grip_from), 0.0, GRIPPER_MAX))
-        elif isinstance(seg, Squeeze):
-            self.gripper = max(0.0, self.gripper - seg.rate)
-        if self.squeeze is not None and self.squeeze.force() < self.squeeze.keep * self.squeeze.target:
-            self.gripper = max(0.0, self.gripper - self.squeeze.rate)
         return TwistCommand(twist, self.gripper)

@@ -30,7 +30,6 @@ class EpisodeResult:
     success: bool              # the task's predicate at the end of the episode
     success_step: int | None   # first step at which the predicate held
     timed_out: bool
-    damaged_step: int | None = None   # first step at which the task's object was damaged (crushed)
 
 
 def expert_rng(seed: int) -> np.random.Generator:
@@ -43,8 +42,7 @@ class EpisodeLoop:
 
     The episode is finished when the device is done, at the task's time limit, or (with
     `stop_after_success_s`, as in evaluation and teleop) once success has held that long. A
-    task with `hold_s` succeeds only if its predicate has held that long when the episode ends;
-    one whose object was damaged (`Task.damaged`, a crushed cup) does not succeed after it.
+    task with `hold_s` succeeds only if its predicate has held that long when the episode ends.
     Without a device, the task's scripted expert acts. With `render_all` False, a step renders
     the cameras only when the device will read them (`Device.reads_images`): for rollouts that
     record nothing; the episode is the same, as rendering does not touch the physics. With a
@@ -67,7 +65,7 @@ class EpisodeLoop:
         self.limit = task.max_steps(hz)
         self.need = int(round(task.hold_s * hz))        # steps success must have held (a held grasp)
         self.hold = None if stop_after_success_s is None else max(int(round(stop_after_success_s * hz)), self.need)
-        self.t, self.held, self.success_step, self.damaged_step = 0, 0, None, None
+        self.t, self.held, self.success_step = 0, 0, None
         self.shown = self.obs.images
 
     @property
@@ -90,9 +88,7 @@ class EpisodeLoop:
             self._complete(obs)
         action = self.world.action
         self.t += 1
-        if self.damaged_step is None and self.task.damaged(self.world):
-            self.damaged_step = self.t
-        if self.damaged_step is None and self.task.success(self.world):
+        if self.task.success(self.world):
             self.success_step = self.t if self.success_step is None else self.success_step
             self.held += 1
         else:
@@ -116,9 +112,9 @@ class EpisodeLoop:
         return obs
 
     def result(self) -> EpisodeResult:
-        success = self.damaged_step is None and self.task.success(self.world) and self.held >= self.need
-        return EpisodeResult(seed=self.seed, steps=self.t, success=success, success_step=self.success_step,
-                             timed_out=self.t >= self.limit and not self.device.done, damaged_step=self.damaged_step)
+        success = self.task.success(self.world) and self.held >= self.need
+        return EpisodeResult(seed=self.seed, steps=self.t, success=success,
+                             success_step=self.success_step, timed_out=self.t >= self.limit and not self.device.done)
 
 
 def run_episode(world: World, task: Task, seed: int, device: Device | None = None,

@@ -440,13 +440,6 @@ class World:
             out[side] = sorted({names.get(c[2], "object") for c in contacts if c[2] != self.robot.id and c[3] in links})
         return out
 
-    def grip_force(self, body: int) -> float:
-        """How hard the gripper squeezes `body` now (N): the larger of the two fingers' summed
-        normal forces on it. What a fragile object feels (a cup's wall dents above its limit)."""
-        contacts = pb.getContactPoints(bodyA=self.robot.id, bodyB=body, physicsClientId=self.client)
-        sides = [self.robot.links_of(f"{side}_") for side in ("left", "right")]
-        return max(sum(c[9] for c in contacts if c[3] in links) for links in sides)
-
     def close(self) -> None:
         if self._mirror is not None:
             self._mirror.close()

@@ -172,11 +172,6 @@ class Task(abc.ABC):
     def success(self, world: World) -> bool:
         """Whether the task is accomplished in the current simulation state."""
 
-    def damaged(self, world: World) -> bool:
-        """Whether the gripper is now breaking what the task needs whole (a fragile cup crushed):
-        once it has, the episode fails whatever follows (`EpisodeLoop`)."""
-        return False
-
     # --- expert -----------------------------------------------------------------------------
     @abc.abstractmethod
     def plan(self, world: World, rng: np.random.Generator) -> list:

@@ -16,10 +16,8 @@ FOOT_GAP = 0.002     # m between the table and a cup's wall boxes (inside its 8 
 
 
 def cup(world: World, x: float, y: float, yaw: float, radius: float, height: float, wall: float, mass: float,
-        color, reflectivity: float, friction: float, segments: int = 16, z: float = 0.0,
-        stiffness: float | None = None, damping: float | None = None) -> int:
-    """A hollow cylinder with a bottom: a ring of wall boxes standing on a disc; `stiffness`
-    (N/m) makes its contacts compliant, a paper cup's wall giving under the fingers.
+        color, reflectivity: float, friction: float, segments: int = 16, z: float = 0.0) -> int:
+    """A hollow cylinder with a bottom: a ring of wall boxes standing on a disc.
 
     The cup stands on the disc alone, as a real cup on its foot: the walls start `FOOT_GAP` above
     the table (hidden behind the disc's rim), so the table holds the disc's few contact points
@@ -33,8 +31,7 @@ def cup(world: World, x: float, y: float, yaw: float, radius: float, height: flo
         parts.append(Part("box", (wall / 2, half_t, half_h), (r_c * math.cos(a), r_c * math.sin(a), FOOT_GAP + half_h),
                           yaw_quat(a)))
     return world.add_body(parts, (x, y, z), yaw_quat(yaw), mass=mass, color=color,
-                          reflectivity=reflectivity, friction=friction, contact_stiffness=stiffness,
-                          contact_damping=damping)
+                          reflectivity=reflectivity, friction=friction)
 
 
 def block(world: World, x: float, y: float, yaw: float, size, mass: float, color, reflectivity: float,

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..devices.scripted import Grip, Move, Squeeze, Wait, grasp_yaw
+from ..devices.scripted import Grip, Move, Wait, grasp_yaw
 from typing import Annotated
 
 from ..utils.config import Colour, Unit, Within
@@ -14,7 +14,6 @@ from .base import ExpertTiming, Region, Task, quat_yaw
 from . import objects
 
 SHAPES = ("cup", "block")
-SQUEEZE_RATE = 0.0003    # m a control step (9 mm/s) that the expert closes on a fragile object
 
 
 @dataclass
@@ -28,8 +27,6 @@ class PickObject:
     grasp_height: float                 # m, TCP height above the table when grasping
     stiffness: float | None = None      # N/m contact stiffness: compliant (soft) object if set
     damping: float | None = None        # N s/m
-    crush_force: float | None = None    # N: a fragile object (a paper cup) is crushed above this grip force
-    grip_force: float = 2.0             # N the expert closes to and keeps on a fragile object
 
     def __post_init__(self):
         if self.shape not in SHAPES:
@@ -39,10 +36,6 @@ class PickObject:
             raise ValueError(f"size needs {need} positive numbers for a {self.shape}, got {list(self.size)}")
         if self.mass <= 0:
             raise ValueError(f"mass must be positive, got {self.mass}")
-        if self.crush_force is not None and (self.stiffness is None or not 0 < self.grip_force < self.crush_force):
-            raise ValueError(f"crush_force needs a compliant object (stiffness) and grip_force in (0, crush_force), "
-                             f"got crush_force {self.crush_force}, grip_force {self.grip_force}, "
-                             f"stiffness {self.stiffness}")
 
     @property
     def footprint_radius(self) -> float:
@@ -73,7 +66,7 @@ class PickTask(Task):
         if o.shape == "cup":
             radius, height, wall = o.size
             body = objects.cup(world, *pose, radius, height, wall, o.mass, o.color, o.reflectivity, o.friction,
-                               z=c.riser, stiffness=o.stiffness, damping=o.damping)
+                               z=c.riser)
         else:
             body = objects.block(world, *pose, o.size, o.mass, o.color, o.reflectivity, o.friction,
                                  o.stiffness, o.damping, z=c.riser)
@@ -82,10 +75,6 @@ class PickTask(Task):
     def success(self, world):
         pos, _ = world.body_pose(world.objects["object"])
         return bool(pos[2] - world.initial_poses["object"][0][2] >= self.config.lift)
-
-    def damaged(self, world):
-        crush = self.config.object.crush_force
-        return crush is not None and world.grip_force(world.objects["object"]) > crush
 
     def plan(self, world, rng):
         c, e = self.config, self.config.expert.draw(rng)
@@ -103,19 +92,8 @@ class PickTask(Task):
             Wait(e["start_wait"]),
             Move(above, yaw, e["transfer_speed"], tol=0.006),
             Move(grasp, yaw, e["approach_speed"]),
-            *self._grip(world, e),
+            Grip(0.0, e["close_steps"]),
             Wait(e["settle_steps"]),
             Move(lifted, yaw, e["lift_speed"]),
             Wait(e["hold_steps"]),
         ]
-
-    def _grip(self, world, e) -> list:
-        """Close fully (the drive's force limit holds the object), or, on a fragile object, close
-        fast to 1 cm outside it and then squeeze slowly until the grip force is `grip_force`, and keep it."""
-        o = self.config.object
-        if o.crush_force is None:
-            return [Grip(0.0, e["close_steps"])]
-        width = 2 * o.size[0] if o.shape == "cup" else min(o.size[:2])
-        body = world.objects["object"]
-        return [Grip(width + 0.01, e["close_steps"]),
-                Squeeze(o.grip_force, SQUEEZE_RATE, lambda: world.grip_force(body))]
