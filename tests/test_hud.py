@@ -198,3 +198,23 @@ def test_loop_rate_and_real_time_factor():
     for k in range(60, 66):                      # recording again at full speed: real time, not an average
         rate.tick(k / 30, 15 + k - 59)           # with the paused frames before (which gave x0.04)
     assert rate.fps == pytest.approx(30) and rate.realtime_factor == pytest.approx(1.0)
+
+
+def test_the_top_view_shows_distractors_grey_and_unnamed_beside_the_task_object():
+    objects = [("cup", 0.55, 0.1, 0.1), ("distractor", 0.40, -0.2, 0.05), ("distractor", 0.70, 0.25, 0.08)]
+    surface, el = _render(_frame(objects=objects))
+    marks = [el[f"distractor:{k}"].rect for k in range(2)]
+    assert all(_has(surface, m, hud.DIM) and not _has(surface, m, GREEN) for m in marks)
+    assert marks[0].centery > marks[1].centery and marks[0].centerx > marks[1].centerx   # +x up, +y left
+    clean, _ = _render(_frame())
+    gauge = el["height_gauge"].rect.inflate(8, 0)                 # only the task object's top on the gauge
+    pixels = [(x, y) for x in range(gauge.left, gauge.right) for y in range(gauge.top, gauge.bottom)]
+    assert _has(surface, gauge, GREEN) and [surface.get_at(p) for p in pixels] == [clean.get_at(p) for p in pixels]
+
+
+def test_the_world_lists_its_distractors_from_above(world):
+    from workbench.tasks import load_task
+
+    world.reset(11, load_task("pick_cup_distractors").build)
+    names = [name for name, *_ in world.objects_from_above()]
+    assert world.distractors and names == ["object"] + ["distractor"] * len(world.distractors)

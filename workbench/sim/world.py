@@ -42,6 +42,7 @@ HOME_JOINTS = (2.87172, -1.59276, 1.65092, -1.62896, -1.57079, 1.30093)
 GRIPPER_MAX = 0.14   # m, fully open (2F-140 stroke)
 TABLE_TOP = 0.0      # m, z of the table surface
 ROBOT_KEEPOUT = 0.20  # m, radius of the disc around the robot base where nothing starts
+DISTRACTOR = "distractor"   # the name the cell's distractors go by (finger contacts, the view from above)
 
 
 @dataclass
@@ -421,9 +422,10 @@ class World:
         return self.robot.tcp_pose()
 
     def objects_from_above(self) -> list[tuple[str, float, float, float]]:
-        """Each task object's name, x and y (m) and the height of its top above the table."""
+        """Each task object's name, x and y (m) and the height of its top above the table; then the
+        cell's distractors, each named DISTRACTOR."""
         out = []
-        for name, body in self.objects.items():
+        for name, body in [*self.objects.items(), *((DISTRACTOR, body) for body in self.distractors)]:
             (x, y, _), _ = pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
             top = pb.getAABB(body, physicsClientId=self.client)[1][2]
             out.append((name, x, y, top - TABLE_TOP))
@@ -432,7 +434,7 @@ class World:
     def finger_contacts(self) -> dict[str, list[str]]:
         """What each finger ("left", "right") touches now: task objects by name, "table" or "distractor"."""
         names = ({body: name for name, body in self.objects.items()} | {self.table: "table"}
-                 | {body: "distractor" for body in self.distractors})
+                 | {body: DISTRACTOR for body in self.distractors})
         contacts = pb.getContactPoints(bodyA=self.robot.id, physicsClientId=self.client)
         out = {}
         for side in ("left", "right"):

@@ -26,7 +26,7 @@ import pygame
 
 from ..sim.phases import CONTACT_THRESHOLD_AD
 from ..sim.sensors import AD_MAX
-from ..sim.world import GRIPPER_MAX
+from ..sim.world import DISTRACTOR, GRIPPER_MAX
 
 READY, RECORDING, REVIEW = "READY", "RECORDING", "REVIEW"
 
@@ -253,21 +253,28 @@ def draw_top_view(surface, fonts, x, y, frame: Frame, size=150) -> list[Element]
         v = (TOP_VIEW_X[1] - wx) / (TOP_VIEW_X[1] - TOP_VIEW_X[0])
         return (x + int(np.clip(u, 0, 1) * (size - 1)), y + int(np.clip(v, 0, 1) * (size - 1)))
 
+    out = []
     for name, ox, oy, _ in frame.objects:
         p = to_px(ox, oy)
+        if name == DISTRACTOR:              # in the way, not the task's: grey and unnamed
+            pygame.draw.circle(surface, DIM, p, 5)
+            out.append(Element(f"{DISTRACTOR}:{len(out)}", pygame.Rect(p[0] - 5, p[1] - 5, 11, 11)))
+            continue
         pygame.draw.circle(surface, GREEN, p, 5)
         _text(surface, fonts.small, name, (p[0], p[1] + 6), GREEN, center=True)
     p = np.array(to_px(frame.tcp[0], frame.tcp[1]), dtype=float)
     a = np.array([-frame.finger_axis[1], -frame.finger_axis[0]]) * 9      # world xy -> screen (u = -y, v = -x)
     pygame.draw.line(surface, AMBER, tuple(p - a), tuple(p + a), 3)
     pygame.draw.circle(surface, AMBER, tuple(p), 4)
-    out = [Element("top_view", panel), Element("tcp_marker", pygame.Rect(int(p[0]) - 4, int(p[1]) - 4, 9, 9))]
+    out += [Element("top_view", panel), Element("tcp_marker", pygame.Rect(int(p[0]) - 4, int(p[1]) - 4, 9, 9))]
     _text(surface, fonts.small, "robot", (x + size // 2, y + size + 2), DIM, center=True)
 
     gx = x + size + 30                             # height gauge: 0 (table) .. GAUGE_Z
     gauge = pygame.Rect(gx, y, 8, size)
     pygame.draw.rect(surface, PANEL, gauge)
     for name, _, _, top in frame.objects:
+        if name == DISTRACTOR:
+            continue
         ty = y + size - int(size * np.clip(top / GAUGE_Z, 0, 1))
         pygame.draw.line(surface, GREEN, (gx - 4, ty), (gx + 12, ty), 2)
     ty = y + size - int(size * np.clip(frame.height / GAUGE_Z, 0, 1))
