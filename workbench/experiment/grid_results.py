@@ -10,9 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..utils.fsio import atomic_savefig, atomic_write_json, atomic_write_text
-from .config import CONDITIONS
 from .paper import PAPER_SUCCESS, PAPER_SUCCESS_AVG, PAPER_TASKS, PAPER_TTC, paper_task
-from .report import NAMES, _diff, _p, _paper_pm, _pm
+from .report import NAMES, _diff, _no_probes, _p, _paper_pm, _pm
 from .results import _stat
 
 ENCODERS = ("propra", "image", "image-pair", "untrained", "raw")       # Table III's rows, the paper's order
@@ -147,10 +146,8 @@ def grid_markdown(g: dict) -> str:
         for m, row in g["retrieval_ratio"].items():
             lines.append(f"| {NAMES[m]} | " + " | ".join(_pm(row.get(t), 2) for t in tasks) + " |")
         lines.append("")
-    elif any(CONDITIONS[c].method for c in g["conditions"]):
-        lines += ["Not computed: the probes failed on every task (each task's results.md says why).", ""]
     else:
-        lines += ["Not run: it needs a pretraining condition (`image`, `image-pair` or `propra`).", ""]
+        lines += [_no_probes(g["conditions"], "the probes failed on every task (each task's results.md says why)"), ""]
 
     lines += ["## Runs", "", "Stage time: the seconds its stages took, over every attempt (a resumed or "
               "re-printed run's earlier work included); this invocation: the wall time of the last.", "",

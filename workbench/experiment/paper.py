@@ -1,5 +1,7 @@
 """The paper's numbers (real robot, 3 seeds x 20 trials; Tables I-III), printed beside ours for scale."""
 
+from functools import lru_cache
+
 from ..tasks import load_task
 from ..utils.errors import WorkbenchError
 
@@ -27,9 +29,11 @@ PAPER_TTC = {            # R² of the time to contact from the frozen proximity 
 }
 
 
+@lru_cache(maxsize=None)
 def paper_task(task: str) -> str:
     """The paper's task that `task` stands for: its file's `paper` key (a realistic variant's, or
-    an ablation's through its base), else its own name (also when the file is gone)."""
+    an ablation's through its base), else its own name (also when the file is gone); read once per
+    process, as a report asks for it per table cell."""
     try:
         return load_task(task).paper or task
     except WorkbenchError:

@@ -132,13 +132,18 @@ def results_markdown(r: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _no_probes(conditions: list[str], why_failed: str) -> str:
+    """Why a report has no probe table: they failed (`why_failed`), or no condition pretrains an encoder."""
+    if any(CONDITIONS[c].method for c in conditions):
+        return f"Not computed: {why_failed}."
+    return "Not run: it needs a pretraining condition (`image`, `image-pair` or `propra`)."
+
+
 def _probe_lines(r: dict, task: str, paper_task: str) -> list[str]:
     probes = r["probes"]
     lines = ["## Table III: time to contact before contact, R² from the frozen proximity embedding", ""]
     if not probes:
-        if any(CONDITIONS[c].method for c in r["conditions"]):
-            return lines + ["Not computed: the probes failed (Notes).", ""]
-        return lines + ["Not run: it needs a pretraining condition (`image`, `image-pair` or `propra`).", ""]
+        return lines + [_no_probes(r["conditions"], "the probes failed (Notes)"), ""]
     paper_ttc = r["paper"]["ttc_r2"] or {}
     first = next(iter(probes.values()))
     cols = list(probes) + ["untrained", "raw"]
