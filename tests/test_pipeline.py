@@ -16,7 +16,7 @@ import workbench.learn.pretrain as pt
 import workbench.learn.train as tr
 from workbench.cli import main
 from workbench.data.dataset import load_dataset
-from workbench.experiment.results import mean_sd
+from workbench.experiment.results import failure_summary, mean_sd
 from workbench.utils.fsio import read_json
 from workbench.utils.runs import RunFolder
 
@@ -172,6 +172,27 @@ def test_mean_and_sample_sd_as_the_paper_reports_them():
     mean, sd = mean_sd([5.0, 10.0, 20.0])             # the paper's PickCup vision only: 11.7 ± 7.6
     assert round(mean, 1) == 11.7 and round(sd, 1) == 7.6
     assert mean_sd([50.0]) == (50.0, None) and mean_sd([]) == (None, None)
+
+
+def test_failure_summary_pools_how_the_failures_ended():
+    from workbench.experiment.report import _failure_lines
+    closed = lambda xy, dz: {"step": 100, "xy_m": xy, "dz_m": dz}   # noqa: E731
+    trials = [{"success": True, "contact_onset": 50, "closed": closed(0.0, 0.06)},
+              {"success": False, "contact_onset": None, "closed": None},
+              {"success": False, "contact_onset": None, "closed": closed(0.08, 0.20)},
+              {"success": False, "contact_onset": 90, "closed": closed(0.02, 0.05)},
+              {"success": False, "contact_onset": 95, "closed": closed(0.03, 0.07)}]
+    f = failure_summary(trials)                       # the success is not among them
+    assert f == {"failures": 4, "without_contact": 2, "never_closed": 1, "closed_xy_cm_median": 3.0,
+                 "closed_dz_cm_median": 7.0}
+    old = failure_summary([{k: v for k, v in t.items() if k != "closed"} for t in trials])   # an earlier eval.json
+    assert old["failures"] == 4 and old["without_contact"] == 2 and old["never_closed"] is None
+    r = {"conditions": ["vision", "propra"], "success_pct": {"vision": {"label": "Vision only", "failures": f},
+                                                             "propra": {"label": "PROPRA", "failures": old}}}
+    lines = _failure_lines(r)
+    assert "| Vision only | 4 | 2 | 1 | 3 | 7 |" in lines and "| PROPRA | 4 | 2 | – | – | – |" in lines
+    none_failed = {"failures": 0, "without_contact": 0, "never_closed": 0}
+    assert _failure_lines({"conditions": ["vision"], "success_pct": {"vision": {"failures": none_failed}}}) == []
 
 
 # --- bad input: one line, exit 2, nothing created ----------------------------------------------------

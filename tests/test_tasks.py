@@ -89,6 +89,23 @@ def test_expert_succeeds_and_doing_nothing_fails(world, name):
     assert not idle.success and idle.steps == 90 and idle.success_step is None
 
 
+@pytest.mark.parametrize("name", ["pick_cup", "move_pen", "open_lid"])
+def test_the_expert_closes_the_gripper_on_the_grasp_object(world, name):
+    """eval's closing offset, on the scripted expert (it lines up within its few mm): small, and
+    the object is the one grasped (the pen, not the container; the lid's handle, above the box)."""
+    from workbench.experiment.evaluate import closing_offset
+    from workbench.record.episode import EpisodeLoop
+    task = load_task(name)
+    loop = EpisodeLoop(world, task, 3)
+    closed = None
+    while closed is None and not loop.finished:
+        _, action = loop.step()
+        if action[6] < GRIPPER_MAX / 2:
+            closed = closing_offset(world, task, loop.t - 1)
+    assert closed is not None and closed["step"] == loop.t - 1
+    assert closed["xy_m"] < 0.015 and 0.0 < closed["dz_m"] < 0.1
+
+
 def test_evaluation_stops_once_success_has_held(world):
     task = load_task("pick_cup")
     full = run_episode(world, task, seed=2)

@@ -7,8 +7,10 @@
 
 Trials fan out over worker processes; each trial depends only on its seed (the world is rebuilt
 from it, the diffusion noise is seeded by it, torch runs on one thread), so the results are the
-same for any number of workers. Nothing here reads simulator state except the task's success
-predicate and, for the report, the episode's contact onset from the tactile stream.
+same for any number of workers. Nothing the policy sees comes from simulator state; the report
+reads it for the task's success predicate and for where the gripper first closed against the
+object (beside it, above it: how a rollout failed), besides the contact onset from the tactile
+stream.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from ..data.dataset import DatasetWriter
 from ..record.collect import EpisodeRecorder, make_world
 from ..record.episode import EpisodeLoop
 from ..sim.phases import contact_onset, phase_labels
-from ..sim.world import WorldConfig
+from ..sim.world import GRIPPER_MAX, WorldConfig
 from ..tasks import load_task
 from ..tasks.seeds import SPLITS, splits_of
 from ..utils.errors import WorkbenchError
@@ -101,11 +103,13 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
         loop.limit = min(loop.limit, max_steps)
     recorder = EpisodeRecorder(world, record, policy.meta["render"]["image_format"]) if record else None
     resting = {s.name: s.resting() for s in world.sensors}
-    tactile = []
+    tactile, closed = [], None
     try:
         while not loop.finished:
             obs, action = loop.step()
             tactile.append(obs.samples["tactile"][1][-1])
+            if closed is None and action[6] < GRIPPER_MAX / 2:
+                closed = closing_offset(world, task, loop.t - 1)
             if recorder is not None:
                 recorder(obs, action)
             if logger is not None:
@@ -130,17 +134,29 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
     row = {"seed": seed, "success": bool(result.success), "steps": result.steps, "timed_out": result.timed_out,
            "success_step": result.success_step,
            "time_to_success_s": round(result.success_step / hz, 3) if result.success else None,
-           "contact_onset": onset, "predictions": len(inference_ms),
+           "contact_onset": onset, "closed": closed, "predictions": len(inference_ms),
            "inference_ms_median": round(float(np.median(inference_ms)), 2),
            "inference_ms_p95": round(float(np.percentile(inference_ms, 95)), 2),
            "wall_s": round(time.perf_counter() - started, 2),
            "inference_ms": inference_ms}               # pooled over trials by `evaluate`, then dropped
     if not result.success:
         lost = "" if result.success_step is None else f", success at step {result.success_step} not held"
+        where = "never closed" if closed is None else (f"closed {100 * closed['xy_m']:.1f} cm from the "
+                                                       f"{task.grasp_object}, {100 * closed['dz_m']:.1f} cm above it")
         row["failure"] = f"step limit {result.steps} reached{lost}, " + \
-                         ("no contact" if onset is None else f"contact at step {onset}")
+                         ("no contact" if onset is None else f"contact at step {onset}") + f", {where}"
     record_json = recorder.finish(task, result, "policy") if recorder is not None else None
     return row, record_json
+
+
+def closing_offset(world, task, step: int) -> dict:
+    """Where the TCP was when the gripper was first commanded below half its stroke: its
+    horizontal distance from the task's grasp object (`Task.grasp_object`, its frame's origin)
+    and its height above that origin, in m, at control step `step`."""
+    tcp = world.tcp_pose()[:3, 3]
+    target, _ = world.body_pose(world.objects[task.grasp_object])
+    return {"step": step, "xy_m": round(float(np.hypot(*(tcp[:2] - target[:2]))), 4),
+            "dz_m": round(float(tcp[2] - target[2]), 4)}
 
 
 def _rr():

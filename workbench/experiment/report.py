@@ -115,6 +115,7 @@ def results_markdown(r: dict) -> str:
         lines += ["", "A difference is *resolved* when the exact McNemar test gives p < 0.05 (no correction for the "
                   f"{len(r['comparisons'])} comparisons); the interval is a paired bootstrap over placements.", ""]
 
+    lines += _failure_lines(r)
     lines += _probe_lines(r, task, paper_task)
 
     lines += ["## Policies", "", "| condition | seed | success (test) [95 % CI] | validation | train [s] | eval [s] "
@@ -130,6 +131,25 @@ def results_markdown(r: dict) -> str:
         lines += ["", "## Notes", ""] + [f"- {n}" for n in r["notes"]]
     lines += ["", "Plots: `plots/success.png`" + (", `plots/probes.png`" if probes else "") + "."]
     return "\n".join(lines) + "\n"
+
+
+def _failure_lines(r: dict) -> list[str]:
+    """How each condition's failed rollouts ended (results.json's `success_pct[c].failures`)."""
+    s = r["success_pct"]
+    if not any(s[c].get("failures", {}).get("failures") for c in r["conditions"]):
+        return []
+    num = lambda v: "–" if v is None else f"{v:g}"   # noqa: E731
+    lines = ["## How the failures ended (pooled over seeds)", "",
+             "| condition | failures | no contact | never closed | closed: median distance from the object [cm] "
+             "| closed: median height above it [cm] |", "|---|---:|---:|---:|---:|---:|"]
+    for c in r["conditions"]:
+        f = s[c].get("failures")
+        if f:
+            lines.append(f"| {s[c]['label']} | {f['failures']} | {f['without_contact']} | {num(f['never_closed'])} | "
+                         f"{num(f['closed_xy_cm_median'])} | {num(f['closed_dz_cm_median'])} |")
+    return lines + ["", "Where the gripper was first commanded below half its stroke, against the grasp object's "
+                    "frame (the simulator's pose, which no policy but the oracle sees); – where an eval.json "
+                    "predates the figure.", ""]
 
 
 def _no_probes(conditions: list[str], why_failed: str) -> str:

@@ -4,6 +4,7 @@ statistics of `statistics`; `report` turns it into results.md and the summary.""
 from __future__ import annotations
 
 import math
+import statistics
 from pathlib import Path
 
 from ..learn.probes import ANALYZE_FIELDS
@@ -33,6 +34,21 @@ def _stat(values: list[float], digits: int) -> dict:
             "per_seed": [round(v, digits) for v in values], "n": len(values)}
 
 
+def failure_summary(trials: list[dict]) -> dict:
+    """How a condition's failed rollouts ended, pooled over seeds: how many never touched the
+    object (no tactile contact) and never closed the gripper, and where the others first closed
+    (median distance from the grasp object and height above it, cm). The closing figures are
+    None where an eval.json predates them."""
+    failed = [t for t in trials if not t["success"]]
+    known = all("closed" in t for t in failed)
+    closed = [t["closed"] for t in failed if t.get("closed")]
+    def cm(key: str) -> float | None:
+        return round(100 * statistics.median(c[key] for c in closed), 1) if known and closed else None
+    return {"failures": len(failed), "without_contact": sum(t.get("contact_onset") is None for t in failed),
+            "never_closed": len(failed) - len(closed) if known else None,
+            "closed_xy_cm_median": cm("xy_m"), "closed_dz_cm_median": cm("dz_m")}
+
+
 def _rel(path: Path, out: Path) -> str:
     """A path as results.json records it: relative to the run folder (so committed results name
     no machine's folders), or as the user gave it where it lies outside."""
@@ -51,12 +67,13 @@ def _rate(successes: int, trials: int) -> dict:
 def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: float) -> dict:
     """results.json's content from the outputs of `plan`'s (a RunPlan's) stages."""
     lay = plan.layout
-    policies, first_report, outcomes = [], None, {}
+    policies, first_report, outcomes, trials = [], None, {}, {}
     for seed in cfg.seed_list:
         for c in cfg.ordered:
             report = read_json(plan.eval_report(c, seed), EVAL_FIELDS)
             first_report = first_report or report
             outcomes[c, seed] = {t["seed"]: t["success"] for t in report["per_trial"]}
+            trials.setdefault(c, []).extend(report["per_trial"])
             valid = None
             if cfg.validation_trials:
                 v = read_json(plan.eval_report(c, seed, validation=True), EVAL_FIELDS)
@@ -76,7 +93,7 @@ def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: flo
         success[c] = {**_stat([100 * p["success_rate"] for p in mine], 1), "label": cfg.label(c),
                       "pooled": _rate(sum(p["successes"] for p in mine), sum(p["trials"] for p in mine)),
                       "paper": None if paper is None else {"mean": paper[0], "sd": paper[1]},
-                      "paper_average": PAPER_SUCCESS_AVG.get(c)}
+                      "paper_average": PAPER_SUCCESS_AVG.get(c), "failures": failure_summary(trials[c])}
     comparisons = []
     for i, a in enumerate(cfg.ordered):          # every pair, on the same placements of the same seeds
         for b in cfg.ordered[i + 1:]:

@@ -107,6 +107,7 @@ class Task(abc.ABC):
     `build` from `file_config` and the `[vary]` table)."""
 
     Config: type
+    grasp_object = "object"     # the `world.objects` key the gripper is meant to close on (eval's closing offset)
 
     def __init__(self, name: str, path: Path, data: dict):
         self.name = name

@@ -59,6 +59,7 @@ class MovePenConfig:
 
 class MovePenTask(Task):
     Config = MovePenConfig
+    grasp_object = "pen"
 
     def place(self, world, rng):
         c = self.config

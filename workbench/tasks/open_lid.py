@@ -40,6 +40,7 @@ class OpenLidConfig:
 
 class OpenLidTask(Task):
     Config = OpenLidConfig
+    grasp_object = "lid"
 
     def place(self, world, rng):
         c = self.config
