@@ -125,7 +125,7 @@ def test_sigterm_during_eval_on_ray_is_an_interrupt_that_keeps_the_finished_roll
                       "--trials", "30", "--max-steps", "40", "--workers", "2", "--ray", "--record", str(out),
                       "--out", str(tmp_path / "o")])
     try:
-        wait_for(out / "episode_0000", 90)
+        assert wait_for(out / "episode_0000", 180), "no rollout recorded within 180 s"
         job.send_signal(signal.SIGTERM)
         _, err = job.communicate(timeout=60)
     finally:
