@@ -20,6 +20,7 @@ REALISTIC = ["move_pen_real", "open_lid_real", "pick_cup_distractors", "pick_cup
              "pick_cup_textures", "pick_sponge_real"]
 TASKS = sorted(CLEAN + REALISTIC)
 ABLATION = [f"pick_cup_only_{m}" for m in ("cameras", "height", "hold", "looks", "objects")]
+SESSIONS = [f"{t}_sessions" for t in CLEAN]          # derived, like the ablation: the variants, demonstrations on one day
 
 
 class DoNothing(Device):
@@ -38,17 +39,18 @@ class DoNothing(Device):
 
 
 def test_the_four_tasks_their_realistic_variants_and_the_ablation_are_listed(capsys):
-    assert task_names() == sorted(TASKS + ABLATION)
-    assert all(load_task(n).realistic for n in REALISTIC) and not any(load_task(n).realistic for n in CLEAN)
+    every = sorted(TASKS + ABLATION + SESSIONS)
+    assert task_names() == every
+    assert all(load_task(n).realistic for n in REALISTIC + SESSIONS) and not any(load_task(n).realistic for n in CLEAN)
     assert main(["tasks"]) == 0
     out = capsys.readouterr().out
-    assert all(name in out for name in TASKS + ABLATION) and len(out.strip().splitlines()) == len(TASKS + ABLATION)
+    assert all(name in out for name in every) and len(out.strip().splitlines()) == len(every)
 
 
 def test_unknown_task_name_lists_the_valid_ones(capsys):
     assert main(["tasks", "pick_cupp"]) == 2
     err = capsys.readouterr().err
-    assert f"unknown task 'pick_cupp'; expected one of: {', '.join(sorted(TASKS + ABLATION))}" in err
+    assert f"unknown task 'pick_cupp'; expected one of: {', '.join(sorted(TASKS + ABLATION + SESSIONS))}" in err
 
 
 @pytest.mark.parametrize("name", TASKS)
@@ -156,7 +158,7 @@ def test_unplaceable_region_is_a_clear_error(world, tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", TASKS + ABLATION)
+@pytest.mark.parametrize("name", TASKS + ABLATION + SESSIONS)
 def test_expert_success_rate_over_50_seeds(name):
     from workbench.experiment.bench import bench_experts
 

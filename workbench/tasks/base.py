@@ -10,7 +10,8 @@ task kind takes: `[vary]` (any of the config's numbers and colours drawn per epi
 `cell = "lab"`, the shared `tasks/cells/lab.toml`) and `hold_s` (success needs the predicate to have held that long: a
 grasp that slips fails). A realistic variant is a task file of its own (`pick_cup_real`), so
 the clean scene keeps its name and its results; a file with `base` and `only` keeps some of a
-variant's mechanisms (an ablation, `derive.py`).
+variant's mechanisms (an ablation, `derive.py`); `between_sessions` names those that stay fixed
+while demonstrations are recorded (`sessions.py`).
 """
 
 from __future__ import annotations
@@ -28,7 +29,8 @@ from ..sim.cell import CellConfig
 from ..sim.world import ROBOT_KEEPOUT, World, WorldConfig
 from ..utils.config import IntSpan, Span, Within, from_dict
 from ..utils.errors import WorkbenchError
-from .derive import cell_table
+from .derive import cell_table, realism_keys
+from .sessions import in_demonstration_session, session_keys, without
 from .variation import Variation
 
 
@@ -112,6 +114,8 @@ class Task(abc.ABC):
     def __init__(self, name: str, path: Path, data: dict):
         self.name = name
         self.path = path
+        available = realism_keys(data, path)
+        sessions = session_keys(data.pop("between_sessions", None), available, path)
         meta = from_dict(TaskMeta, {k: data.pop(k) for k in META_KEYS if k in data}, str(path))
         self.title, self.summary, self.time_limit_s = meta.title, meta.summary, meta.time_limit_s
         self.hold_s, self.paper = meta.hold_s, meta.paper
@@ -122,6 +126,12 @@ class Task(abc.ABC):
             raise WorkbenchError(f"{path}: vary: expected a table, got {type(vary).__name__} {vary!r}")
         self.variation = Variation(vary, self.file_config, str(path)) if vary else None
         self.cell = None if cell is None else load_cell(cell, path)
+        self.between_sessions = sessions
+        self._session = (self.variation, self.cell)          # what the demonstrations' session draws
+        if sessions:
+            same_day_vary, same_day_cell = without(vary, cell_table(cell, path), sessions)
+            self._session = (Variation(same_day_vary, self.file_config, str(path)) if same_day_vary else None,
+                             from_dict(CellConfig, same_day_cell, str(path), "cell"))
         steps = self.max_steps(WorldConfig.control_hz)
         if self.cell is not None and self.cell.camera_latency[1] >= steps:
             raise WorkbenchError(f"{path}: cell.camera_latency: expected control steps in [0, {steps - 1}] (the "
@@ -140,12 +150,13 @@ class Task(abc.ABC):
     # --- scene ------------------------------------------------------------------------------
     def build(self, world: World, rng: np.random.Generator) -> None:
         """Draw this episode's config, place the objects, then draw the cell (in that order, so
-        a file without `[vary]` and `[cell]` draws exactly what it always drew)."""
-        self.config, self.drawn = (self.variation.draw(self.file_config, rng) if self.variation
-                                   else (self.file_config, {}))
+        a file without `[vary]` and `[cell]` draws exactly what it always drew). A demonstration's
+        seed draws without the file's `between_sessions` (`sessions.py`)."""
+        variation, cell = self._session if in_demonstration_session(world.seed) else (self.variation, self.cell)
+        self.config, self.drawn = variation.draw(self.file_config, rng) if variation else (self.file_config, {})
         self.place(world, rng)
-        if self.cell is not None:
-            world.apply_cell(self.cell.draw(rng, world.footprints()))
+        if cell is not None:
+            world.apply_cell(cell.draw(rng, world.footprints()))
 
     @abc.abstractmethod
     def place(self, world: World, rng: np.random.Generator) -> None:
@@ -190,6 +201,9 @@ class Task(abc.ABC):
         if not self.realistic:
             return None
         out = {"hold_s": self.hold_s, "vary": dict(self.drawn), "cell": world.cell.describe()}
+        if self.between_sessions:
+            out["session"] = {"demonstrations": in_demonstration_session(world.seed),
+                              "between_sessions": list(self.between_sessions)}
         return out | ({"derived": self.derived} if self.derived else {})
 
     def describe_objects(self, world: World) -> dict:

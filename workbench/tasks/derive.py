@@ -5,9 +5,10 @@
 
 The derived task is the base file with every mechanism of its realism removed except the ones
 `only` names: `vary.<key>` (an entry of `[vary]`), `cell.<setting>` (a setting of its `[cell]`
-table or of the cell file it names) and `hold_s`. Keys the derived file sets itself (its title,
-summary) replace the base's. An ablation therefore holds no numbers of its own: each mechanism
-keeps exactly the magnitude the variant gives it, and a change to the variant reaches it.
+table or of the cell file it names) and `hold_s`; without `only` it keeps them all. Keys the
+derived file sets itself (its title, summary, `between_sessions`) replace the base's. An
+ablation therefore holds no numbers of its own: each mechanism keeps exactly the magnitude the
+variant gives it, and a change to the variant reaches it.
 """
 
 from __future__ import annotations
@@ -61,6 +62,7 @@ def derive(data: dict, path: Path) -> dict:
         raise WorkbenchError(f"{path}: base: {base_path} derives from another file itself; "
                              f"expected a file without base")
     available = realism_keys(source, base_path)
+    only = available if only is None else only
     if not isinstance(only, list) or not only or not all(isinstance(k, str) for k in only):
         raise WorkbenchError(f"{path}: only: expected a non-empty list of the base's mechanism keys, "
                              f"some of: {', '.join(available)}; got {only!r}")
@@ -68,7 +70,10 @@ def derive(data: dict, path: Path) -> dict:
     if unknown:
         raise WorkbenchError(f"{path}: only: {', '.join(unknown)} not among {base_path.name}'s mechanisms; "
                              f"expected some of: {', '.join(available)}")
-    out = {k: v for k, v in source.items() if k not in REALISM}
+    out = {k: v for k, v in source.items() if k not in REALISM + ("between_sessions",)}
+    sessions = source.get("between_sessions")             # the base's, for the mechanisms kept
+    if isinstance(sessions, list) and any(k in only for k in sessions):
+        out["between_sessions"] = [k for k in sessions if k in only]
     vary = {k: v for k, v in (source.get("vary") or {}).items() if f"vary.{k}" in only}
     cell = {k: v for k, v in cell_table(source.get("cell"), base_path).items() if f"cell.{k}" in only}
     out.update({"vary": vary} if vary else {})
