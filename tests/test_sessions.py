@@ -23,10 +23,9 @@ def test_demonstrations_are_recorded_on_one_day_and_evaluations_on_any(world):
     for seed in (0, 49, 3000):                           # demonstrations and the probes' demonstrations
         assert in_demonstration_session(seed)
         rec = _record(sessions, world, seed)
-        assert "object.color" not in rec["vary"] and "riser" in rec["vary"] and "object.mass" in rec["vary"]
-        assert "light" not in rec["cell"] and "table_color" not in rec["cell"]
+        assert {"object.color", "riser", "object.mass"} <= set(rec["vary"])    # the objects vary per episode
+        assert "light" not in rec["cell"] and "table_color" not in rec["cell"]     # the room is the clean scene's
         assert "front_eye_offset_m" not in rec["cell"] and rec["cell"]["camera_latency_steps"] >= 2
-        assert sessions.config.object.color == sessions.file_config.object.color    # the clean scene's white cup
         assert sessions.describe_variant(world)["session"]["demonstrations"] is True
     for seed in (1000, 2000, 2039, 5000):                # validation, test, outside the protocol: the variant
         assert not in_demonstration_session(seed)
@@ -43,8 +42,9 @@ def test_the_four_variants_on_one_day_keep_all_their_mechanisms():
         task, variant = load_task(name), load_task(name.replace("_sessions", "_real"))
         assert [e.span for e in task.variation.entries] == [e.span for e in variant.variation.entries]
         assert task.cell == variant.cell and task.hold_s == variant.hold_s and task.paper == variant.paper
-        colours = [k for k in task.between_sessions if k.endswith("color")]
-        assert colours and all(f"vary.{e.key}" in colours for e in variant.variation.entries if e.kind == "colour")
+        assert task.between_sessions == ("cell.table_color", "cell.front_jitter", "cell.light_azimuth",
+                                         "cell.light_elevation", "cell.light_ambient", "cell.light_diffuse",
+                                         "cell.light_specular")              # the room, the same in all four
 
 
 @pytest.mark.parametrize("text, message", [
