@@ -131,7 +131,7 @@ class Task(abc.ABC):
         if sessions:
             same_day_vary, same_day_cell = without(vary, cell_table(cell, path), sessions)
             self._session = (Variation(same_day_vary, self.file_config, str(path)) if same_day_vary else None,
-                             from_dict(CellConfig, same_day_cell, str(path), "cell"))
+                             None if cell is None else from_dict(CellConfig, same_day_cell, str(path), "cell"))
         steps = self.max_steps(WorldConfig.control_hz)
         if self.cell is not None and self.cell.camera_latency[1] >= steps:
             raise WorkbenchError(f"{path}: cell.camera_latency: expected control steps in [0, {steps - 1}] (the "

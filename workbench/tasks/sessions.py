@@ -3,12 +3,13 @@
     between_sessions = ["cell.light_azimuth", "cell.table_color", "cell.front_jitter"]
 
 A lab records its demonstrations in one session (one afternoon: one light, one table cover, the
-front camera as it was mounted that day) and evaluates its policies on other days. The mechanisms named (in `only`'s spelling: `vary.<key>`, `cell.<setting>`, each one
-the file has) keep the file's own value, the clean scene's, in every episode whose seed lies in
-the demonstrations' or the probes' range (`tasks.seeds`), and are drawn per episode as usual for
-every other seed: validation, test, and seeds outside the protocol. This is how Colosseum measures
-its perturbations (policies trained on the default scene, evaluated under each factor), where
-randomising them in the demonstrations as well would teach a policy to ignore them.
+front camera as it was mounted that day) and evaluates its policies on other days. The
+mechanisms named (in `only`'s spelling: `vary.<key>`, `cell.<setting>`, each one the file has)
+keep the file's own value, the clean scene's, in every episode whose seed lies in the
+demonstrations' or the probes' range (`tasks.seeds`), and are drawn per episode as usual for
+every other seed: validation, test, and seeds outside the protocol. This is how Colosseum
+measures its perturbations (policies trained on the default scene, evaluated under each
+factor), where randomising them in the demonstrations as well would teach a policy to ignore them.
 """
 
 from __future__ import annotations
