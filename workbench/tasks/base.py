@@ -114,8 +114,8 @@ class Task(abc.ABC):
     def __init__(self, name: str, path: Path, data: dict):
         self.name = name
         self.path = path
-        available = realism_keys(data, path)
-        sessions = session_keys(data.pop("between_sessions", None), available, path)
+        sessions = data.pop("between_sessions", None)
+        sessions = () if sessions is None else session_keys(sessions, realism_keys(data, path), path)
         meta = from_dict(TaskMeta, {k: data.pop(k) for k in META_KEYS if k in data}, str(path))
         self.title, self.summary, self.time_limit_s = meta.title, meta.summary, meta.time_limit_s
         self.hold_s, self.paper = meta.hold_s, meta.paper

@@ -29,8 +29,6 @@ def in_demonstration_session(seed: int) -> bool:
 
 def session_keys(value, available: list[str], path: Path) -> tuple[str, ...]:
     """`between_sessions` checked against the file's own mechanisms (`derive.realism_keys`)."""
-    if value is None:
-        return ()
     choices = [k for k in available if k != "hold_s"]
     if not isinstance(value, list) or not value or not all(isinstance(k, str) for k in value):
         raise WorkbenchError(f"{path}: between_sessions: expected a non-empty list of the file's mechanism keys, "
