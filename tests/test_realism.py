@@ -68,6 +68,11 @@ def test_a_clean_scene_is_what_it_was(world):
     ("[cell]\nhand_camera_pitch = 0.3\n", "hand_camera_xyz, hand_camera_pitch: expected both"),
     ("[cell]\nhand_camera_xyz = [0.07, 0, 0.5]\nhand_camera_pitch = 0.3\n",
      "cell.hand_camera_xyz: expected values in [-0.3, 0.3], got [0.07, 0, 0.5]"),
+    ("[cell]\nfront_camera_eye = [0.6, 0, 0.9]\n", "front_camera_eye, front_camera_target: expected both"),
+    ("[cell]\nfront_camera_eye = [0.6, 0, 0.9]\nfront_camera_target = [0.6, 0, 0.9]\n",
+     "front_camera_target: expected a point other than front_camera_eye"),
+    ("[cell]\nfront_camera_eye = [0.6, 0, 9]\nfront_camera_target = [0.5, 0, 0]\n",
+     "cell.front_camera_eye: expected values in [-3, 3], got [0.6, 0, 9]"),
     ("[cell]\ndistractors = [4, 1]\n", "cell.distractors: expected [low, high] with low <= high, got [4, 1]"),
     ("[cell]\ndistractors = [0, 20]\n", "cell.distractors: expected values in [0, 8], got [0, 20]"),
     ("[cell]\ndistractors = [1, 2.5]\n", "cell.distractors[1]: expected an integer, got float 2.5"),
@@ -182,6 +187,27 @@ def test_delayed_noisy_frames_do_not_depend_on_when_they_are_rendered(tmp_path):
     assert len(set(frames)) < 45 and any(b == a for a, b in zip(frames, frames[1:]))   # drops repeat a frame
     again, _ = _images(task, 7, 50)
     assert all(np.array_equal(again[t][1]["front"], every[t][1]["front"]) for t in range(50))
+
+
+def test_the_fixed_camera_goes_where_the_cell_mounts_it(tmp_path):
+    """Mounted at the clean cell's own pose it sees what that camera sees; above the bench it
+    sees another image, from the pose it was given, and the episode record says where."""
+    clean, _ = _images(load_task("pick_cup"), 3, 5)
+    same, _ = _images(_task(tmp_path, "[cell]\nfront_camera_eye = [1.05, -0.45, 0.50]\n"
+                                      "front_camera_target = [0.48, 0.0, 0.06]\n"), 3, 5)
+    overhead = _task(tmp_path, "[cell]\nfront_camera_eye = [0.62, 0, 0.95]\nfront_camera_target = [0.5, 0, 0]\n", "top")
+    moved, cell = _images(overhead, 3, 5)
+    assert cell.describe()["front_camera_eye_m"] == [0.62, 0.0, 0.95]
+    assert np.array_equal(same[4][1]["front"], clean[4][1]["front"])
+    assert np.array_equal(moved[4][1]["hand"], clean[4][1]["hand"])
+    assert np.any(moved[4][1]["front"] != clean[4][1]["front"], axis=2).mean() > 0.2
+    world = make_world(32)
+    try:
+        world.reset(3, overhead.build)
+        view = np.asarray(world.cameras["front"].view_matrix(world)).reshape(4, 4).T
+        assert np.allclose(-view[:3, :3].T @ view[:3, 3], [0.62, 0.0, 0.95], atol=1e-6)
+    finally:
+        world.close()
 
 
 def test_the_wrist_camera_goes_where_the_cell_mounts_it(tmp_path):
@@ -338,6 +364,26 @@ def test_a_derived_task_records_what_it_keeps(world):
     assert record["cell"]["camera_latency_steps"] == 0 and "light" not in record["cell"]
 
 
+def test_a_derived_file_adds_its_own_mechanisms_to_what_it_keeps(tmp_path):
+    """Its own settings join the kept ones and replace a kept one of the same key; the rest is the base's."""
+    import shutil
+
+    shutil.copy(TASKS_DIR / "pick_cup_real.toml", tmp_path)
+    shutil.copytree(TASKS_DIR / "cells", tmp_path / "cells")
+    path = tmp_path / "top.toml"
+    path.write_text('base = "pick_cup_real"\nonly = ["cell.camera_latency", "hold_s"]\nhold_s = 3.0\n'
+                    '[vary]\n"object.mass" = [0.2, 0.3]\n[cell]\ncamera_latency = [1, 1]\n'
+                    'front_camera_eye = [0.62, 0, 0.95]\nfront_camera_target = [0.5, 0, 0]\n')
+    task, base = load_task_file(path), load_task("pick_cup_real")
+    assert task.derived == {"base": "pick_cup_real", "only": ["cell.camera_latency", "hold_s"],
+                            "adds": ["vary.object.mass", "cell.camera_latency", "cell.front_camera_eye",
+                                     "cell.front_camera_target", "hold_s"]}
+    assert task.hold_s == 3.0 and task.cell.camera_latency == (1, 1) and task.cell.frame_drop == 0.0
+    assert task.cell.front_camera_eye == (0.62, 0, 0.95)
+    assert [e.key for e in task.variation.entries] == ["object.mass"]
+    assert task.file_config.object == base.file_config.object and task.time_limit_s == base.time_limit_s
+
+
 @pytest.mark.parametrize("text, message", [
     ('only = ["hold_s"]\n', 'only: needs base = "<task>"'),
     ('base = "pick_cupp"\nonly = ["hold_s"]\n', "base: expected the name of another task file beside it, one of: "),
@@ -346,8 +392,9 @@ def test_a_derived_task_records_what_it_keeps(world):
     ('base = "pick_cup_real"\nonly = ["vary.object.mass", "cell.blur"]\n',
      "only: cell.blur not among pick_cup_real.toml's mechanisms; expected some of: "),
     ('base = "pick_cup_only_hold"\nonly = ["hold_s"]\n', "derives from another file itself"),
-    ('base = "pick_cup_real"\nonly = ["hold_s"]\nhold_s = 5.0\n', "hold_s: a derived file keeps its base's "
-                                                                   "realism through only; expected no hold_s"),
+    ('base = "pick_cup_real"\nvary = 3\n', "vary: expected a table of settings to add, got int"),
+    ('base = "pick_cup_real"\ncell = "attic"\n', "cell: no cell file "),
+    ('base = "pick_cup_real"\n[cell]\nframe_drop = 2.0\n', "cell.frame_drop: expected a value in [0, 1], got 2"),
 ])
 def test_bad_derived_files_name_the_file_and_the_key(tmp_path, text, message):
     import shutil

@@ -60,13 +60,15 @@ class Camera:
         self.projection = pb.computeProjectionMatrixFOV(c.fov_deg, c.width / c.height, c.near, c.far)
         self.place()
 
-    def place(self, eye_offset=None, target_offset=None, light: dict | None = None, mount=None) -> None:
-        """This episode's pose (a fixed camera's eye and target moved by the offsets, m; a robot
-        camera's `mount`, (xyz, pitch) in HAND_BASE's frame, instead of its URDF link) and light
-        (`getCameraImage`'s light keywords); without arguments, the configured ones."""
+    def place(self, eye_offset=None, target_offset=None, light: dict | None = None, mount=None, front=None) -> None:
+        """This episode's pose (a fixed camera's eye and target, `front` = (eye, target) or the
+        configured ones, moved by the offsets, m; a robot camera's `mount`, (xyz, pitch) in
+        HAND_BASE's frame, instead of its URDF link) and light (`getCameraImage`'s light
+        keywords); without arguments, the configured ones."""
         c = self.config
-        eye = np.add(c.eye, 0.0 if eye_offset is None else eye_offset)
-        target = np.add(c.target, 0.0 if target_offset is None else target_offset)
+        base_eye, base_target = (c.eye, c.target) if front is None else front
+        eye = np.add(base_eye, 0.0 if eye_offset is None else eye_offset)
+        target = np.add(base_target, 0.0 if target_offset is None else target_offset)
         self.fixed_view = None if c.mount else pb.computeViewMatrix(eye.tolist(), target.tolist(), (0, 0, 1))
         self.mount = mount_pose(*mount) if mount is not None and c.mount else None
         self.light = dict(CLEAN_LIGHT if light is None else light)

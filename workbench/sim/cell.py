@@ -51,6 +51,10 @@ class CellConfig:
     # fingers; the URDF's camera (clean: [0.05, 0, 0.101], 0.30) and its drawn housing give way.
     hand_camera_xyz: Annotated[tuple[float, float, float], Within(-0.3, 0.3)] | None = None
     hand_camera_pitch: Annotated[float, Within(-1.2, 1.2)] | None = None
+    # The fixed camera's eye and the point it looks at (m, world frame) where the cell mounts it
+    # elsewhere than the clean cell's tripod (e.g. above the bench); its jitter applies on top.
+    front_camera_eye: Annotated[tuple[float, float, float], Within(-3.0, 3.0)] | None = None
+    front_camera_target: Annotated[tuple[float, float, float], Within(-3.0, 3.0)] | None = None
     # Other things on the bench, per episode: a count, their half-width (box) or radius
     # (cylinder), their height, and how far (m) their footprints stay from the task's objects'
     # (2F-140 fingers open 7 cm either side of the tool axis: the expert's grasp stays clear).
@@ -68,6 +72,11 @@ class CellConfig:
     def __post_init__(self):
         if (self.hand_camera_xyz is None) != (self.hand_camera_pitch is None):
             raise ValueError("hand_camera_xyz, hand_camera_pitch: expected both (the wrist camera's mount) or neither")
+        if (self.front_camera_eye is None) != (self.front_camera_target is None):
+            raise ValueError("front_camera_eye, front_camera_target: expected both (the fixed camera's pose) or neither")
+        if self.front_camera_eye is not None and np.allclose(self.front_camera_eye, self.front_camera_target):
+            raise ValueError("front_camera_target: expected a point other than front_camera_eye, "
+                             f"got {list(self.front_camera_target)} for both")
         if self.camera_latency[0] < 0:
             raise ValueError(f"camera_latency: expected control steps >= 0, got {list(self.camera_latency)}")
         for name in ("light_ambient", "light_diffuse", "light_specular"):
@@ -97,11 +106,12 @@ class CellConfig:
             u = rng.uniform()
             table = tuple(float(a + u * (b - a)) for a, b in zip(*self.table_color))
         mount = None if self.hand_camera_xyz is None else (self.hand_camera_xyz, self.hand_camera_pitch)
+        front = None if self.front_camera_eye is None else (self.front_camera_eye, self.front_camera_target)
         distractors = self._distractors(rng, keep_clear) if self.distractors[1] else ()
         grain, prints = ((float(rng.uniform(*span)), int(rng.integers(2**31))) if span else None
                          for span in (self.table_grain, self.object_print))
         return CellDraw(latency, self.frame_drop, self.image_noise, offsets[0], offsets[1], light, table, mount,
-                        distractors, self.distractor_mass, self.distractor_reflectivity, grain, prints)
+                        distractors, self.distractor_mass, self.distractor_reflectivity, grain, prints, front)
 
     def _distractors(self, rng: np.random.Generator, keep_clear) -> tuple["Distractor", ...]:
         """Up to the drawn count, each where it clears `keep_clear` and the others (fewer where
@@ -166,6 +176,7 @@ class CellDraw:
     distractor_reflectivity: float = 0.6
     table_grain: tuple[float, int] | None = None        # (contrast, texture seed)
     object_print: tuple[float, int] | None = None
+    front_pose: tuple | None = None             # (eye, target): the fixed camera's, as CellConfig sets it
 
     @property
     def delays_frames(self) -> bool:
@@ -184,6 +195,8 @@ class CellDraw:
             out["table_color"] = [round(v, 4) for v in self.table_color]
         if self.hand_mount is not None:
             out["hand_camera_xyz_m"], out["hand_camera_pitch_rad"] = list(self.hand_mount[0]), self.hand_mount[1]
+        if self.front_pose is not None:
+            out["front_camera_eye_m"], out["front_camera_target_m"] = (list(v) for v in self.front_pose)
         if self.distractors:
             out["distractors"] = [d.describe() for d in self.distractors]
         for name in ("table_grain", "object_print"):

@@ -250,7 +250,7 @@ class World:
         the scene has settled (`reset`)."""
         self.cell = cell
         for cam in self.cameras.values():
-            cam.place(cell.eye_offset, cell.target_offset, cell.light, cell.hand_mount)
+            cam.place(cell.eye_offset, cell.target_offset, cell.light, cell.hand_mount, cell.front_pose)
             if cell.hand_mount is not None and cam.config.mount and self.robot is not None:
                 # The URDF's camera housing is not there: the camera sits where the cell mounts it.
                 pb.changeVisualShape(self.robot.id, self.robot.link_index[cam.config.mount], rgbaColor=[0, 0, 0, 0],

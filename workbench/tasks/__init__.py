@@ -58,7 +58,8 @@ def task_name(text: str) -> str:
 GROUPS = {   # --tasks keywords: which task files each names
     "all": lambda t: not t.realistic,                          # the clean scenes: the paper's four tasks
     "all-real": lambda t: bool(t.variation and t.cell and t.hold_s) and not t.derived,  # their variants
-    "ablation": lambda t: bool(t.derived) and not t.between_sessions,   # the variants' mechanisms, some at a time
+    # the variants' mechanisms, some at a time (a derived file that adds one of its own is a variant of its base)
+    "ablation": lambda t: bool(t.derived) and not t.between_sessions and not t.derived.get("adds"),
     "all-sessions": lambda t: bool(t.derived) and bool(t.between_sessions),   # the variants, demonstrations on one day
 }
 

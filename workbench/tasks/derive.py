@@ -9,6 +9,10 @@ table or of the cell file it names) and `hold_s`; without `only` it keeps them a
 derived file sets itself (its title, summary, `between_sessions`) replace the base's. An
 ablation therefore holds no numbers of its own: each mechanism keeps exactly the magnitude the
 variant gives it, and a change to the variant reaches it.
+
+A derived file may add mechanisms of its own (`[vary]` entries, `[cell]` settings, `hold_s`) to
+what it keeps, replacing a kept one of the same key: a variant of the variant that changes one
+thing, e.g. where the fixed camera is mounted. The record names them (`derived.adds`).
 """
 
 from __future__ import annotations
@@ -53,10 +57,9 @@ def derive(data: dict, path: Path) -> dict:
         known = ", ".join(sorted(p.stem for p in path.parent.glob("*.toml") if p != path)) or f"(none in {path.parent})"
         raise WorkbenchError(f"{path}: base: expected the name of another task file beside it, one of: {known}; "
                              f"got {base!r}")
-    own = [k for k in REALISM if k in data]
-    if own:
-        raise WorkbenchError(f"{path}: {', '.join(own)}: a derived file keeps its base's realism through only; "
-                             f"expected no {own[0]} of its own")
+    own = {k: data.pop(k) for k in REALISM if k in data}
+    if "vary" in own and not isinstance(own["vary"], dict):
+        raise WorkbenchError(f"{path}: vary: expected a table of settings to add, got {type(own['vary']).__name__}")
     source = load_toml(base_path)
     if "base" in source:
         raise WorkbenchError(f"{path}: base: {base_path} derives from another file itself; "
@@ -79,6 +82,12 @@ def derive(data: dict, path: Path) -> dict:
     out.update({"vary": vary} if vary else {})
     out.update({"cell": cell} if cell else {})
     out.update({"hold_s": source["hold_s"]} if "hold_s" in only else {})
+    adds = [f"vary.{k}" for k in own.get("vary", {})] + [f"cell.{k}" for k in cell_table(own.get("cell"), path)]
+    adds += ["hold_s"] if "hold_s" in own else []
+    for key in ("vary", "cell"):
+        if own.get(key):
+            out[key] = out.get(key, {}) | (cell_table(own[key], path) if key == "cell" else own[key])
+    out.update({"hold_s": own["hold_s"]} if "hold_s" in own else {})
     out.update(data)
-    out["derived"] = {"base": base, "only": list(only)}
+    out["derived"] = {"base": base, "only": list(only)} | ({"adds": adds} if adds else {})
     return out
