@@ -82,11 +82,11 @@ def derive(data: dict, path: Path) -> dict:
     out.update({"vary": vary} if vary else {})
     out.update({"cell": cell} if cell else {})
     out.update({"hold_s": source["hold_s"]} if "hold_s" in only else {})
-    adds = [f"vary.{k}" for k in own.get("vary", {})] + [f"cell.{k}" for k in cell_table(own.get("cell"), path)]
-    adds += ["hold_s"] if "hold_s" in own else []
-    for key in ("vary", "cell"):
-        if own.get(key):
-            out[key] = out.get(key, {}) | (cell_table(own[key], path) if key == "cell" else own[key])
+    added = {"vary": own.get("vary") or {}, "cell": cell_table(own.get("cell"), path)}
+    adds = [f"{key}.{k}" for key, table in added.items() for k in table] + (["hold_s"] if "hold_s" in own else [])
+    for key, table in added.items():
+        if table:
+            out[key] = out.get(key, {}) | table
     out.update({"hold_s": own["hold_s"]} if "hold_s" in own else {})
     out.update(data)
     out["derived"] = {"base": base, "only": list(only)} | ({"adds": adds} if adds else {})
