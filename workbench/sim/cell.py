@@ -70,10 +70,10 @@ class CellConfig:
     object_print: Annotated[tuple[float, float], Ordered(), Within(0.0, 1.0)] | None = None
 
     def __post_init__(self):
-        if (self.hand_camera_xyz is None) != (self.hand_camera_pitch is None):
-            raise ValueError("hand_camera_xyz, hand_camera_pitch: expected both (the wrist camera's mount) or neither")
-        if (self.front_camera_eye is None) != (self.front_camera_target is None):
-            raise ValueError("front_camera_eye, front_camera_target: expected both (the fixed camera's pose) or neither")
+        for a, b, what in (("hand_camera_xyz", "hand_camera_pitch", "the wrist camera's mount"),
+                           ("front_camera_eye", "front_camera_target", "the fixed camera's pose")):
+            if (getattr(self, a) is None) != (getattr(self, b) is None):
+                raise ValueError(f"{a}, {b}: expected both ({what}) or neither")
         if self.front_camera_eye is not None and np.allclose(self.front_camera_eye, self.front_camera_target):
             raise ValueError("front_camera_target: expected a point other than front_camera_eye, "
                              f"got {list(self.front_camera_target)} for both")
