@@ -1,0 +1,48 @@
+"""Pretraining diagnostics on a `workbench run` folder (README § Why PROPRA's encoders add nothing
+on the variants). Not part of the package: it patches two of its functions for one experiment.
+
+    python docs/pretraining/diagnose.py MODE SEED RUN_DIR OUT_DIR
+
+RUN_DIR holds `data/` (the 50 demonstrations) and `probe_data/` (the 20 held-out ones). MODE:
+  best       the `quick` preset as `workbench run` pretrains (checkpoint of the best validation loss)
+  last       the same, keeping the last epoch's encoders instead
+  val0.2     the best validation loss on 20 % of the episodes (10) instead of 4 % (2)
+  log10      counts compressed as sign(x) log(1 + |x| / 10 AD) before the normaliser
+Prints the run's best epoch and the probes' TTC R² (proximity embedding, untrained encoder, raw).
+"""
+
+import json
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+
+import workbench.learn.pretrain as P
+import workbench.learn.probes as PR
+import workbench.learn.samples as S
+
+mode, seed, run_dir, out = sys.argv[1], int(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4])
+pretrain, overrides = P.pretrain, {}
+if mode == "last":                 # save after every epoch: the folder ends with the last one
+    src = Path(P.__file__).read_text().replace("if best is None or v < best:", "if True:")
+    mod = types.ModuleType("workbench.learn._pretrain_last")
+    mod.__package__, mod.__file__ = "workbench.learn", P.__file__
+    sys.modules[mod.__name__] = mod
+    exec(compile(src, P.__file__, "exec"), mod.__dict__)
+    pretrain = mod.pretrain
+elif mode.startswith("val"):
+    overrides = {"val_fraction": float(mode[3:])}
+elif mode.startswith("log"):       # both pretraining's samples and the probes read these histories
+    scale, linear = float(mode[3:]), S.sensor_histories
+
+    def compressed(ep, modality, history, relative=True):
+        h = linear(ep, modality, history, relative)
+        return np.sign(h) * np.log1p(np.abs(h) / scale)
+    S.sensor_histories = P.sensor_histories = compressed
+elif mode != "best":
+    sys.exit(f"MODE {mode!r}: expected best, last, val<fraction> or log<scale>")
+summary = pretrain(run_dir / "data", "propra", out, preset="quick", seed=seed, progress=False, overwrite=True,
+                   overrides=overrides)
+probe = PR.analyze(out, run_dir / "probe_data")
+print(json.dumps({"mode": mode, "seed": seed, "best_epoch": summary["best_epoch"], "ttc_r2": probe["ttc_r2"]}))
