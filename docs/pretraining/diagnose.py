@@ -8,6 +8,7 @@ RUN_DIR holds `data/` (the 50 demonstrations) and `probe_data/` (the 20 held-out
   last       the same, keeping the last epoch's encoders instead
   val0.2     the best validation loss on 20 % of the episodes (10) instead of 4 % (2)
   log10      counts compressed as sign(x) log(1 + |x| / 10 AD) before the normaliser
+  KEY=VALUE  one `PretrainConfig` field replaced, e.g. dropout=0.3 or weight_decay=0.05
 Prints the run's best epoch and the probes' TTC R² (proximity embedding, untrained encoder, raw).
 """
 
@@ -40,8 +41,11 @@ elif mode.startswith("log"):       # both pretraining's samples and the probes r
         h = linear(ep, modality, history, relative)
         return np.sign(h) * np.log1p(np.abs(h) / scale)
     S.sensor_histories = P.sensor_histories = compressed
+elif "=" in mode:
+    key, value = mode.split("=", 1)
+    overrides = {key: type(getattr(P.PRESETS["quick"], key))(value)}
 elif mode != "best":
-    sys.exit(f"MODE {mode!r}: expected best, last, val<fraction> or log<scale>")
+    sys.exit(f"MODE {mode!r}: expected best, last, val<fraction>, log<scale> or KEY=VALUE")
 summary = pretrain(run_dir / "data", "propra", out, preset="quick", seed=seed, progress=False, overwrite=True,
                    overrides=overrides)
 probe = PR.analyze(out, run_dir / "probe_data")
