@@ -1,14 +1,14 @@
-"""Pretraining diagnostics on a `workbench run` folder (README § Why PROPRA's encoders add nothing
+"""Pretraining diagnostics on a `workbench run` folder (README § What PROPRA's pretraining adds
 on the variants). Not part of the package: it patches two of its functions for one experiment.
 
     python docs/pretraining/diagnose.py MODE SEED RUN_DIR OUT_DIR
 
-RUN_DIR holds `data/` (the 50 demonstrations) and `probe_data/` (the 20 held-out ones). MODE:
+RUN_DIR holds `data/` (the demonstrations) and `probe_data/` (the 20 held-out ones). MODE:
   best       the `quick` preset as `workbench run` pretrains (checkpoint of the best validation loss)
   last       the same, keeping the last epoch's encoders instead
-  val0.2     the best validation loss on 20 % of the episodes (10) instead of 4 % (2)
   log10      counts compressed as sign(x) log(1 + |x| / 10 AD) before the normaliser
-  KEY=VALUE  one `PretrainConfig` field replaced, e.g. dropout=0.3 or weight_decay=0.05
+  KEY=VALUE  one `PretrainConfig` field replaced, e.g. dropout=0.3, weight_decay=0.05 or
+             val_fraction=0.2 (the best epoch chosen on 10 of 50 episodes instead of 2)
 Prints the run's best epoch and the probes' TTC R² (proximity embedding, untrained encoder, raw).
 """
 
@@ -26,14 +26,14 @@ import workbench.learn.samples as S
 mode, seed, run_dir, out = sys.argv[1], int(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4])
 pretrain, overrides = P.pretrain, {}
 if mode == "last":                 # save after every epoch: the folder ends with the last one
-    src = Path(P.__file__).read_text().replace("if best is None or v < best:", "if True:")
+    src, line = Path(P.__file__).read_text(), "if best is None or v < best:"
+    assert line in src, f"{P.__file__} no longer has {line!r}"
+    src = src.replace(line, "if True:")
     mod = types.ModuleType("workbench.learn._pretrain_last")
     mod.__package__, mod.__file__ = "workbench.learn", P.__file__
     sys.modules[mod.__name__] = mod
     exec(compile(src, P.__file__, "exec"), mod.__dict__)
     pretrain = mod.pretrain
-elif mode.startswith("val"):
-    overrides = {"val_fraction": float(mode[3:])}
 elif mode.startswith("log"):       # both pretraining's samples and the probes read these histories
     scale, linear = float(mode[3:]), S.sensor_histories
 
@@ -43,9 +43,11 @@ elif mode.startswith("log"):       # both pretraining's samples and the probes r
     S.sensor_histories = P.sensor_histories = compressed
 elif "=" in mode:
     key, value = mode.split("=", 1)
+    if not hasattr(P.PRESETS["quick"], key):
+        sys.exit(f"MODE {mode!r}: {key} is not a PretrainConfig field")
     overrides = {key: type(getattr(P.PRESETS["quick"], key))(value)}
 elif mode != "best":
-    sys.exit(f"MODE {mode!r}: expected best, last, val<fraction>, log<scale> or KEY=VALUE")
+    sys.exit(f"MODE {mode!r}: expected best, last, log<scale> or KEY=VALUE")
 summary = pretrain(run_dir / "data", "propra", out, preset="quick", seed=seed, progress=False, overwrite=True,
                    overrides=overrides)
 probe = PR.analyze(out, run_dir / "probe_data")
