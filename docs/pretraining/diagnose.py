@@ -1,5 +1,5 @@
 """Pretraining diagnostics on a `workbench run` folder (README § What PROPRA's pretraining adds
-on the variants). Not part of the package: it patches two of its functions for one experiment.
+on the variants). Not part of the package: it patches some of its functions for one experiment.
 
     python docs/pretraining/diagnose.py MODE SEED RUN_DIR OUT_DIR
 
@@ -7,6 +7,8 @@ RUN_DIR holds `data/` (the demonstrations) and `probe_data/` (the 20 held-out on
   best       the `quick` preset as `workbench run` pretrains (checkpoint of the best validation loss)
   last       the same, keeping the last epoch's encoders instead
   log10      counts compressed as sign(x) log(1 + |x| / 10 AD) before the normaliser
+  noq        the anchor without q_t (its 11 dimensions zero): the action chunk alone
+  delta      the same, with the arm's targets as offsets from a_t's (the gripper's kept)
   KEY=VALUE  one `PretrainConfig` field replaced, e.g. dropout=0.3, weight_decay=0.05 or
              val_fraction=0.2 (the best epoch chosen on 10 of 50 episodes instead of 2)
 Prints the run's best epoch and the probes' TTC R² (proximity embedding, untrained encoder, raw).
@@ -22,6 +24,7 @@ import numpy as np
 import workbench.learn.pretrain as P
 import workbench.learn.probes as PR
 import workbench.learn.samples as S
+from workbench.data.state import STATE_DIM
 
 mode, seed, run_dir, out = sys.argv[1], int(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4])
 pretrain, overrides = P.pretrain, {}
@@ -41,13 +44,21 @@ elif mode.startswith("log"):       # both pretraining's samples and the probes r
         h = linear(ep, modality, history, relative)
         return np.sign(h) * np.log1p(np.abs(h) / scale)
     S.sensor_histories = P.sensor_histories = compressed
+elif mode in ("noq", "delta"):    # the anchor h_t, as samples.anchor_vector builds it, changed
+    def anchor_vector(state, action, t, horizon, action_stride):
+        idx = np.minimum(t + action_stride * np.arange(horizon), len(action) - 1)
+        chunk = action[idx].astype(np.float64)
+        if mode == "delta":
+            chunk[:, :6] -= action[t, :6]
+        return np.concatenate([np.zeros(STATE_DIM), chunk.reshape(-1)])
+    S.anchor_vector = anchor_vector
 elif "=" in mode:
     key, value = mode.split("=", 1)
     if not hasattr(P.PRESETS["quick"], key):
         sys.exit(f"MODE {mode!r}: {key} is not a PretrainConfig field")
     overrides = {key: type(getattr(P.PRESETS["quick"], key))(value)}
 elif mode != "best":
-    sys.exit(f"MODE {mode!r}: expected best, last, log<scale> or KEY=VALUE")
+    sys.exit(f"MODE {mode!r}: expected best, last, log<scale>, noq, delta or KEY=VALUE")
 summary = pretrain(run_dir / "data", "propra", out, preset="quick", seed=seed, progress=False, overwrite=True,
                    overrides=overrides)
 probe = PR.analyze(out, run_dir / "probe_data")
