@@ -25,6 +25,7 @@ import workbench.learn.pretrain as P
 import workbench.learn.probes as PR
 import workbench.learn.samples as S
 from workbench.data.state import STATE_DIM
+from workbench.utils.errors import WorkbenchError
 
 mode, seed, run_dir, out = sys.argv[1], int(sys.argv[2]), Path(sys.argv[3]), Path(sys.argv[4])
 pretrain, overrides = P.pretrain, {}
@@ -44,13 +45,15 @@ elif mode.startswith("log"):       # both pretraining's samples and the probes r
         h = linear(ep, modality, history, relative)
         return np.sign(h) * np.log1p(np.abs(h) / scale)
     S.sensor_histories = P.sensor_histories = compressed
-elif mode in ("noq", "delta"):    # the anchor h_t, as samples.anchor_vector builds it, changed
+elif mode in ("noq", "delta"):    # samples.anchor_vector's h_t, changed
+    full = S.anchor_vector
+
     def anchor_vector(state, action, t, horizon, action_stride):
-        idx = np.minimum(t + action_stride * np.arange(horizon), len(action) - 1)
-        chunk = action[idx].astype(np.float64)
+        h = full(state, action, t, horizon, action_stride)
+        h[:STATE_DIM] = 0.0
         if mode == "delta":
-            chunk[:, :6] -= action[t, :6]
-        return np.concatenate([np.zeros(STATE_DIM), chunk.reshape(-1)])
+            h[STATE_DIM:].reshape(horizon, -1)[:, :6] -= action[t, :6]
+        return h
     S.anchor_vector = anchor_vector
 elif "=" in mode:
     key, value = mode.split("=", 1)
@@ -59,7 +62,12 @@ elif "=" in mode:
     overrides = {key: type(getattr(P.PRESETS["quick"], key))(value)}
 elif mode != "best":
     sys.exit(f"MODE {mode!r}: expected best, last, log<scale>, noq, delta or KEY=VALUE")
-summary = pretrain(run_dir / "data", "propra", out, preset="quick", seed=seed, progress=False, overwrite=True,
-                   overrides=overrides)
-probe = PR.analyze(out, run_dir / "probe_data")
+try:
+    summary = pretrain(run_dir / "data", "propra", out, preset="quick", seed=seed, progress=False, overwrite=True,
+                       overrides=overrides)
+    if summary["interrupted"]:
+        sys.exit(f"interrupted: {out} holds the best epoch so far ({summary['best_epoch']}); not probed")
+    probe = PR.analyze(out, run_dir / "probe_data")
+except WorkbenchError as e:
+    sys.exit(f"diagnose.py: {e}")
 print(json.dumps({"mode": mode, "seed": seed, "best_epoch": summary["best_epoch"], "ttc_r2": probe["ttc_r2"]}))
