@@ -111,6 +111,21 @@ def test_run_image_weights_need_an_image_condition_and_a_state_dict(tiny_dataset
     assert not (tmp_path / "r").exists()
 
 
+def test_run_anchor_needs_propra_and_a_run_keeps_its_anchor(tiny_dataset, tmp_path, capsys):
+    from workbench.utils.runs import RunFolder
+    base = ("run", "--task", "pick_cup", "--data", tiny_dataset, "--anchor", "relative", "--out")
+    rc, err = in_process(capsys, *base, tmp_path / "r", "--conditions", "vision,none")
+    assert_one_error(rc, err, "run", "--anchor relative applies to PROPRA's pretraining; --conditions has no propra")
+    assert not (tmp_path / "r").exists()
+    old = tmp_path / "old"              # a run from before --anchor: its PROPRA had the paper's anchor
+    settings = {"preset": "quick", "data": str(tiny_dataset.resolve()), "episodes": None, "image_size": None,
+                "epochs": 4, "pretrain_epochs": {"propra": 10, "image": 10, "image-pair": 10}}
+    with RunFolder(old, "run", resume=True, info={"task": "pick_cup", "settings": settings}) as folder:
+        folder.finish()
+    rc, err = in_process(capsys, *base, old)
+    assert_one_error(rc, err, "run", f"--out {old} holds a run with anchor 'absolute', asked for 'relative'")
+
+
 def test_analyze_knows_its_data_by_resolved_path_and_names_another_task(run_copy, tiny_dataset, tmp_path, capsys,
                                                                         monkeypatch):
     monkeypatch.chdir(tiny_dataset.parent.parent)                    # --data as a relative path from elsewhere

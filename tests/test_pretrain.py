@@ -121,6 +121,23 @@ def test_anchor_pads_with_the_last_action():
     np.testing.assert_array_equal(h[3:9], [1, 0, 0, 0, 1, 0])      # no rotation: the identity's two columns
 
 
+def test_the_relative_anchor_says_the_motion_not_the_placement():
+    rng = np.random.default_rng(0)
+    state, action = rng.normal(size=(40, 8)), rng.normal(size=(40, 7)).astype(np.float32)
+    shifted = action.copy()
+    shifted[:, :6] += rng.normal(size=6).astype(np.float32)      # the same motion from another placement
+    absolute = anchor_vector(state, action, 7, horizon=4, action_stride=5)
+    h = anchor_vector(state, action, 7, horizon=4, action_stride=5, anchor="relative")
+    np.testing.assert_array_equal(h[:11], 0)                       # q_t withheld
+    chunk = h[11:].reshape(4, 7)
+    np.testing.assert_allclose(chunk[:, :6], action[[7, 12, 17, 22], :6] - action[7, :6], atol=1e-6)
+    np.testing.assert_array_equal(chunk[:, 6], action[[7, 12, 17, 22], 6])     # the gripper's commands as they are
+    other = anchor_vector(rng.normal(size=(40, 8)), shifted, 7, horizon=4, action_stride=5, anchor="relative")
+    np.testing.assert_allclose(other, h, atol=1e-5)
+    assert not np.allclose(anchor_vector(state, shifted, 7, 4, 5), absolute)
+    assert h.shape == absolute.shape                                # the encoder's shape is the paper's
+
+
 def test_zero_point_removes_the_per_episode_resting_offset(tiny_dataset):
     from workbench.data.dataset import load_dataset
     from workbench.learn.samples import sensor_histories
@@ -187,6 +204,20 @@ def test_tiny_pretrain_and_analyze_end_to_end(tiny_dataset, tmp_path, method, ca
     assert set(result["ttc_r2"]) == {"proximity_embedding", "tactile_embedding", "raw_proximity", "untrained_encoder"}
     assert result["retrieval"]["queries"] > 0 and result["retrieval"]["episodes"] == meta["val_episodes"]
     assert "Table III" in capsys.readouterr().out
+
+
+def test_a_relative_anchor_run_records_it_and_its_encoders_load(tiny_dataset, tmp_path):
+    summary = pretrain(tiny_dataset, "propra", tmp_path / "rel", progress=False, overrides={**TINY, "anchor": "relative"})
+    assert np.isfinite(summary["best_val_loss"])
+    meta = json.loads((tmp_path / "rel" / "config.json").read_text())
+    assert meta["config"]["anchor"] == "relative" and meta["anchor_dim"] == 81
+    assert load_encoders(tmp_path / "rel").config.anchor == "relative"
+    for method in ("image", "none"):
+        with pytest.raises(WorkbenchError, match=f"--anchor relative applies to --method propra; the {method} method"):
+            pretrain(tiny_dataset, method, tmp_path / method, overrides={"anchor": "relative"})
+    with pytest.raises(WorkbenchError, match="anchor must be one of absolute, relative, got 'delta'"):
+        pretrain(tiny_dataset, "propra", tmp_path / "bad", overrides={"anchor": "delta"})
+    assert not any((tmp_path / d).exists() for d in ("image", "none", "bad"))
 
 
 def test_none_saves_untrained_encoders_equal_to_the_untrained_reference(tiny_dataset, tmp_path):

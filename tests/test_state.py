@@ -8,6 +8,7 @@ import pytest
 
 from workbench.data.state import STATE_DIM, state_features
 from workbench.experiment.config import RunConfig
+from workbench.experiment.plan import RunPlan
 from workbench.learn import pretrain as pt
 from workbench.sim.kinematics import matrix_to_rotvec, rotvec_to_matrix
 from workbench.utils.errors import WorkbenchError
@@ -50,3 +51,6 @@ def test_every_pretraining_method_gets_the_same_budget_and_the_image_init_is_nam
     assert cfg.label("image") == "Image anchor (random init)" and cfg.label("propra") == "PROPRA"
     assert RunConfig(task="pick_cup", out=tmp_path, image_weights=tmp_path / "w.pt").label(
         "image-pair") == "Image anchor + pair (ImageNet init)"
+    rel = RunPlan(RunConfig(task="pick_cup", out=tmp_path / "rel", conditions=("image", "propra"), anchor="relative"))
+    assert rel.cfg.label("propra") == "PROPRA (relative anchor)" and rel.settings["anchor"] == "relative"
+    assert rel.pretrain_overrides == {"propra": {"anchor": "relative"}, "image": {}, "image-pair": {}, "none": {}}

@@ -8,8 +8,8 @@ import signal
 import sys
 from pathlib import Path
 
-from .utils.cliargs import (MAX_WORKERS, Parser, add_ray_flag, add_rerun_flags, dataset_dir, exit_code, float_range,
-                             int_range, out_dir, out_file, run_of, seed_int)
+from .utils.cliargs import (MAX_WORKERS, Parser, add_anchor_flag, add_ray_flag, add_rerun_flags, dataset_dir, exit_code,
+                             float_range, int_range, out_dir, out_file, run_of, seed_int)
 from .utils.errors import WorkbenchError
 from .utils.streams import guard_streams
 
@@ -157,6 +157,8 @@ def _cmd_pretrain(args) -> int:
     if args.rerun:
         require_viewer()
     overrides = {"epochs": args.epochs} if args.epochs is not None else {}
+    if args.anchor != "absolute":
+        overrides["anchor"] = args.anchor
     s = pretrain(Path(args.data), args.method, args.out, preset=args.preset, seed=args.seed,
                  image_weights=Path(args.image_weights) if args.image_weights else None, rerun=args.rerun,
                  rerun_save=args.rerun_save, overrides=overrides, overwrite=args.overwrite, device=args.device)
@@ -348,6 +350,7 @@ def build_parser() -> argparse.ArgumentParser:
     pre.add_argument("--epochs", type=int_range(1), help="override the preset's number of epochs")
     pre.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                      help="auto: CUDA (bf16 autocast) when present, else CPU")
+    add_anchor_flag(pre)
     pre.add_argument("--image-weights", help="ImageNet ResNet-18 weights (torchvision names; .safetensors or .pt)")
     add_rerun_flags(pre)
     tr = sub.add_parser("train", help="train a diffusion policy")

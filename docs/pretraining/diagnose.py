@@ -8,7 +8,8 @@ RUN_DIR holds `data/` (the demonstrations) and `probe_data/` (the 20 held-out on
   last       the same, keeping the last epoch's encoders instead
   log10      counts compressed as sign(x) log(1 + |x| / 10 AD) before the normaliser
   noq        the anchor without q_t (its 11 dimensions zero): the action chunk alone
-  delta      the same, with the arm's targets as offsets from a_t's (the gripper's kept)
+  delta      the same, with the arm's targets as offsets from a_t's (the gripper's kept): the
+             package's relative anchor, as `anchor=relative` (`workbench pretrain --anchor relative`)
   KEY=VALUE  one `PretrainConfig` field replaced, e.g. dropout=0.3, weight_decay=0.05 or
              val_fraction=0.2 (the best epoch chosen on 10 of 50 episodes instead of 2)
 Prints the run's best epoch and the probes' TTC R² (proximity embedding, untrained encoder, raw).
@@ -45,16 +46,16 @@ elif mode.startswith("log"):       # both pretraining's samples and the probes r
         h = linear(ep, modality, history, relative)
         return np.sign(h) * np.log1p(np.abs(h) / scale)
     S.sensor_histories = P.sensor_histories = compressed
-elif mode in ("noq", "delta"):    # samples.anchor_vector's h_t, changed
+elif mode == "noq":               # samples.anchor_vector's h_t without q_t
     full = S.anchor_vector
 
-    def anchor_vector(state, action, t, horizon, action_stride):
-        h = full(state, action, t, horizon, action_stride)
+    def anchor_vector(state, action, t, horizon, action_stride, anchor="absolute"):
+        h = full(state, action, t, horizon, action_stride, anchor)
         h[:STATE_DIM] = 0.0
-        if mode == "delta":
-            h[STATE_DIM:].reshape(horizon, -1)[:, :6] -= action[t, :6]
         return h
     S.anchor_vector = anchor_vector
+elif mode == "delta":
+    overrides = {"anchor": "relative"}
 elif "=" in mode:
     key, value = mode.split("=", 1)
     if not hasattr(P.PRESETS["quick"], key):

@@ -82,6 +82,7 @@ class RunConfig:
     image_size: int | None = None           # when collecting (default 96 for quick, 224 for paper)
     epochs: int | None = None               # policy epochs (default: the preset's)
     pretrain_epochs: int | None = None      # pretraining epochs, every method (default: the preset's)
+    anchor: str = "absolute"                # PROPRA's anchor h_t: the paper's, or "relative" (learn.samples)
     max_steps: int | None = None            # cap on each rollout (default: the task's time limit)
     workers: int = 2                        # collection and evaluation processes
     rerun: bool = False
@@ -101,6 +102,8 @@ class RunConfig:
             flag = "--episodes" if self.episodes is not None else "--image-size"
             raise WorkbenchError(f"{flag} applies when `workbench run` collects the demonstrations; "
                                  f"--data {self.data} is used as it is")
+        if self.anchor != "absolute" and "propra" not in self.conditions:
+            raise WorkbenchError(f"--anchor {self.anchor} applies to PROPRA's pretraining; --conditions has no propra")
         if self.ray is not None and (self.rerun or self.rerun_save):
             raise WorkbenchError("--ray and --rerun/--rerun-save exclude each other: the stages run in Ray's "
                                  "workers, which log nowhere")
@@ -110,6 +113,8 @@ class RunConfig:
         text = CONDITIONS[condition].label
         if CONDITIONS[condition].method in ("image", "image-pair"):
             text += " (ImageNet init)" if self.image_weights else " (random init)"
+        if CONDITIONS[condition].method == "propra" and self.anchor != "absolute":
+            text += f" ({self.anchor} anchor)"
         return text
 
     @property

@@ -71,7 +71,9 @@ class RunPlan:
         self.limit = self.task.max_steps(WorldConfig().control_hz)
         self.policy_epochs = cfg.epochs or tr.PRESETS[cfg.preset].epochs
         pcfg = pt.PRESETS[cfg.preset]
-        self.pretrain_overrides = {"epochs": cfg.pretrain_epochs} if cfg.pretrain_epochs else {}
+        epochs = {"epochs": cfg.pretrain_epochs} if cfg.pretrain_epochs else {}
+        anchor = {"anchor": cfg.anchor} if cfg.anchor != "absolute" else {}      # PROPRA's; the baselines have none
+        self.pretrain_overrides = {m: {**epochs, **(anchor if m == "propra" else {})} for m in pt.METHODS}
         self.pretrain_epochs = {m: cfg.pretrain_epochs or pcfg.epochs for m in pt.METHODS if m != "none"}
         self.collecting = cfg.data is None
         self.episodes = cfg.episodes or 50
@@ -83,6 +85,7 @@ class RunPlan:
             "image_size": self.image_size if self.collecting else None,
             "epochs": self.policy_epochs, "pretrain_epochs": self.pretrain_epochs,
             "image_weights": str(Path(cfg.image_weights).resolve()) if cfg.image_weights else None,
+            "anchor": cfg.anchor,
         }
         self._check_out()
         self.data_episodes = self.episodes if self.collecting else self._check_data()
@@ -113,7 +116,7 @@ class RunPlan:
         if marker.get("task") != self.cfg.task:
             raise WorkbenchError(f"--out {out} holds a `workbench run` of task {marker.get('task')}, "
                                  f"asked for --task {self.cfg.task}; choose another --out")
-        old = marker.get("settings") or {}
+        old = {"anchor": "absolute", **(marker.get("settings") or {})}     # runs from before --anchor
         for key, value in self.settings.items():
             if key in old and old[key] != value:
                 raise WorkbenchError(f"--out {out} holds a run with {key} {old[key]!r}, asked for {value!r}; its "

@@ -38,8 +38,8 @@ def _pretrain(plan: RunPlan, stage: Stage) -> None:
     method, seed = stage.subject, stage.seed
     weights = plan.cfg.image_weights if method in ("image", "image-pair") else None
     s = pretrain(plan.layout.data, method, plan.layout.pretrain(method, seed), preset=plan.cfg.preset,
-                 seed=seed, image_weights=weights, progress=plan.cfg.progress, overrides=plan.pretrain_overrides,
-                 overwrite=stage.status == "redo")
+                 seed=seed, image_weights=weights, progress=plan.cfg.progress,
+                 overrides=plan.pretrain_overrides[method], overwrite=stage.status == "redo")
     if s["interrupted"]:
         raise KeyboardInterrupt
 

@@ -2,6 +2,7 @@
 
     method       anchor                              sampling                      extra term
     propra       MLP(q_t, a_t .. a_{t+45})           4x weights + 25 % hard neg.   none
+                 (--anchor relative: q_t withheld, arm targets relative to a_t's)
     image        ResNet-18-GN image embedding at t   uniform                       none
     image-pair   ResNet-18-GN image embedding at t   uniform                       tactile-proximity, cw = 1
     none         -                                   -                             (random weights saved)
@@ -30,7 +31,7 @@ from ..utils.runs import RunFolder, require_run
 from .contrastive import BatchSampler, Objective, propra_weights
 from .distributed import Ranks, autocast_for, gather, hold_interrupts, launched, peers_watched, wrap
 from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig, read_resnet18_weights
-from .samples import MODALITIES, Normalizer, Samples, build_samples, sensor_histories, split_episodes
+from .samples import ANCHORS, MODALITIES, Normalizer, Samples, build_samples, sensor_histories, split_episodes
 
 METHODS = ("propra", "image", "image-pair", "none")
 IMAGE_METHODS = ("image", "image-pair")
@@ -52,6 +53,7 @@ class PretrainConfig:
     embed: int = 512
     history: int = 50                     # L
     relative: bool = True                 # sensor counts relative to each episode's zero point
+    anchor: str = "absolute"              # h_t as the paper's, or "relative" (samples.anchor_vector)
     stride: int = 5                       # a pretraining sample every 5th control step
     horizon: int = 10                     # H
     action_stride: int = 5                # the chunk's actions are 5 control steps apart (1.67 s)
@@ -66,6 +68,8 @@ class PretrainConfig:
         for name in ("epochs", "batch", "history", "stride", "horizon", "action_stride"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.anchor not in ANCHORS:
+            raise ValueError(f"anchor must be one of {', '.join(ANCHORS)}, got {self.anchor!r}")
 
     def sensor_encoder(self, modality: str) -> SensorEncoderConfig:
         return SensorEncoderConfig(CHANNELS[modality], self.d_model, self.layers, self.heads, self.ff, self.dropout,
@@ -173,6 +177,9 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
         cfg = dataclasses.replace(PRESETS[preset], **(overrides or {}))
     except ValueError as e:
         raise WorkbenchError(str(e)) from None
+    if cfg.anchor != "absolute" and method != "propra":
+        raise WorkbenchError(f"--anchor {cfg.anchor} applies to --method propra; the {method} method has no "
+                             "proprioception anchor")
     image_state = read_resnet18_weights(image_weights) if image_weights is not None else None
     out = Path(out)
     ranks = launched()                  # torchrun's processes, or this one alone
@@ -188,7 +195,8 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
             if missing:
                 raise WorkbenchError(f"{data}/{ep.name}: no {missing[0]} camera images; method {method} needs "
                                      f"{', '.join(cfg.cameras)}")
-    samples = build_samples(ds, cfg.history, cfg.stride, cfg.horizon, cfg.action_stride, cfg.relative)
+    samples = build_samples(ds, cfg.history, cfg.stride, cfg.horizon, cfg.action_stride, cfg.relative,
+                            anchor=cfg.anchor)
     train_eps, val_eps = split_episodes(len(ds), cfg.val_fraction, seed)
     train = np.flatnonzero(np.isin(samples.episode, train_eps))
     val = np.flatnonzero(np.isin(samples.episode, val_eps))

@@ -3,6 +3,8 @@
     x^m_t = the latest L samples of modality m at control step t, relative    [L, C_m]
             to the episode's zero point (see `sensor_histories`)
     h_t   = [q_t, a_t, a_{t+5}, ..., a_{t+5(H-1)}]   (past the end: the last action repeated)
+            or, with the relative anchor, q_t withheld (zeros) and each arm target taken relative
+            to a_t's (the gripper's commands kept as they are); see `anchor_vector`
     samples are taken every `stride` control steps of every episode.
 """
 
@@ -17,6 +19,8 @@ from ..data.state import state_features
 from ..utils.errors import WorkbenchError
 
 MODALITIES = ("tactile", "proximity")
+ANCHORS = ("absolute", "relative")
+ARM_ACTIONS = 6              # a_t's arm joint targets come first, the gripper's command after them
 ZERO_POINT_SAMPLES = 10      # 0.1 s at 100 Hz; every episode starts with the fingers far from anything
 
 
@@ -55,15 +59,29 @@ class Samples:
         return {cam: np.stack([self.images[self.episode[i]][cam][self.step[i]] for i in idx]) for cam in cameras}
 
 
-def anchor_vector(state: np.ndarray, action: np.ndarray, t: int, horizon: int, action_stride: int) -> np.ndarray:
+def anchor_vector(state: np.ndarray, action: np.ndarray, t: int, horizon: int, action_stride: int,
+                  anchor: str = "absolute") -> np.ndarray:
     """h_t for one step of one episode (state [T, 8] as recorded, read with the 6-D rotation:
-    P = 11; action [T, A])."""
+    P = 11; action [T, A]).
+
+    The absolute anchor is the paper's. The relative one keeps the layout (and so the anchor
+    encoder's shape) but withholds what tells the placement: q_t is zero and the arm's targets are
+    offsets from a_t's, so the anchor says how the arm is about to move and how the gripper is
+    commanded, not where the object stands. On a task whose placements vary, absolute joint
+    targets name the episode and PROPRA can match the sensors to them by memorising episodes
+    (docs/pretraining/).
+    """
     idx = np.minimum(t + action_stride * np.arange(horizon), len(action) - 1)
-    return np.concatenate([state_features(state[t]), action[idx].reshape(-1)])
+    chunk = action[idx]                        # a copy (fancy indexing)
+    q = state_features(state[t])
+    if anchor == "relative":
+        chunk[:, :ARM_ACTIONS] -= action[t, :ARM_ACTIONS]
+        q = np.zeros_like(q)
+    return np.concatenate([q, chunk.reshape(-1)])
 
 
 def build_samples(ds: Dataset, history: int = 50, stride: int = 5, horizon: int = 10, action_stride: int = 5,
-                  relative: bool = True, modalities: tuple[str, ...] = MODALITIES) -> Samples:
+                  relative: bool = True, modalities: tuple[str, ...] = MODALITIES, anchor: str = "absolute") -> Samples:
     ep_idx, steps, anchors = [], [], []
     sensors = {m: [] for m in modalities}
     resting = {m: [] for m in modalities}
@@ -80,7 +98,8 @@ def build_samples(ds: Dataset, history: int = 50, stride: int = 5, horizon: int 
             rest = zp if cal is None else cal.astype(np.float32)
             rest = rest - zp if relative else rest
             resting[m].append(np.repeat(rest[None], len(t_idx), 0))
-        anchors.append(np.stack([anchor_vector(ep.state, ep.action, t, horizon, action_stride) for t in t_idx]))
+        anchors.append(np.stack([anchor_vector(ep.state, ep.action, t, horizon, action_stride, anchor)
+                                for t in t_idx]))
     return Samples(np.concatenate(ep_idx), np.concatenate(steps), {m: np.concatenate(v) for m, v in sensors.items()},
                    np.concatenate(anchors).astype(np.float32), [ep.name for ep in ds.episodes],
                    [ep.images for ep in ds.episodes], {m: np.concatenate(v) for m, v in resting.items()})

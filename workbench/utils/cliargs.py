@@ -167,6 +167,12 @@ def add_rerun_flags(p: argparse.ArgumentParser) -> None:
     g.add_argument("--rerun-save", metavar="FILE.rrd", type=out_file, help="log to an .rrd file (works headless)")
 
 
+def add_anchor_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--anchor", choices=["absolute", "relative"], default="absolute",
+                   help="PROPRA's anchor h_t: absolute (the paper's: q_t and the next actions) or relative (q_t "
+                        "withheld, the arm's targets relative to a_t's, so the anchor cannot name the placement)")
+
+
 def add_ray_flag(p: argparse.ArgumentParser, what: str = "the --workers are Ray actors") -> None:
     p.add_argument("--ray", nargs="?", const="", metavar="ADDRESS", help=f"{what} (pip install -e '.[ray]'); "
                    "ADDRESS as ray.init takes it: none (local or RAY_ADDRESS), auto, HOST:PORT")
