@@ -71,6 +71,7 @@ def grid_results(runs: list[dict], wall_s: float, ray: str | None = None) -> dic
         "trials": first["trials"], "eval_split": first["eval_split"], "eval_seeds": first["eval_seeds"],
         "max_steps": {r["task"]: r["max_steps"] for r in runs}, "epochs": first["epochs"],
         "pretrain_epochs": first["pretrain_epochs"], "image_init": first["image_init"],
+        "anchor": first.get("anchor", "absolute"),
         "sd": "sample standard deviation over seeds (n - 1); the average: the tasks averaged within each seed, "
               "then mean and SD over seeds",
         "success_pct": success, "vision_vs_none": vision_vs_none, "ttc_r2": ttc, "retrieval_ratio": retrieval,

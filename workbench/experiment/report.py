@@ -52,6 +52,8 @@ def results_markdown(r: dict) -> str:
         budget = f"; pretraining epochs {epochs}"
         if any(m in r["pretrain_epochs"] for m in ("image", "image-pair")):
             budget += f", the image anchors' ResNet-18 from {r['image_init']} initialisation"
+        if r.get("anchor", "absolute") != "absolute" and "propra" in r["pretrain_epochs"]:
+            budget += f", PROPRA's anchor {r['anchor']} (`--anchor`)"
     lines = [f"# workbench run: {task}", "",
              f"`{r['preset']}` preset, {len(seeds)} seed{'s' if len(seeds) > 1 else ''} "
              f"({', '.join(map(str, seeds))}), {r['trials']} rollouts per policy on the **{r['eval_split']}** range "

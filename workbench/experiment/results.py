@@ -141,7 +141,7 @@ def build_results(cfg: RunConfig, plan, timings: dict, stages: list, wall_s: flo
                  "probe": _rel(lay.probe_data, cfg.out) if cfg.methods else None,
                  "probe_episodes": cfg.probe_episodes if cfg.methods else None},
         "epochs": plan.policy_epochs, "pretrain_epochs": {m: plan.pretrain_epochs[m] for m in cfg.methods},
-        "image_init": "ImageNet weights" if cfg.image_weights else "random",
+        "image_init": "ImageNet weights" if cfg.image_weights else "random", "anchor": cfg.anchor,
         "sd": "sample standard deviation over seeds (n - 1, as the paper's); null with one seed",
         "intervals": "Wilson score 95 % per policy and pooled over seeds; paired differences: exact McNemar "
                      "p-value and a 95 % paired bootstrap interval over the shared placements",
