@@ -1,10 +1,13 @@
-"""Pool the validation rollouts of two `workbench run` folders, condition by condition, and
-compare them paired by seed and placement (docs/anchor/README.md).
+"""Pool the rollouts of two `workbench run`s, condition by condition, and compare them paired
+by policy seed and placement (docs/anchor/README.md).
 
-    python docs/anchor/compare.py RUN_A:CONDITION RUN_B:CONDITION [...]
+    python docs/anchor/compare.py SOURCE_A:CONDITION SOURCE_B:CONDITION [...]
 
-Each argument names a run folder and a condition in it; every pair after the first is compared
-with the first, on the seeds both hold.
+A source is a run folder (its validation rollouts, `validation/CONDITION_s*/eval.json`) or a
+task's `results.json` (its test rollouts, the `outcomes` of each policy). Every argument after the
+first is compared with the first, on the (seed, placement) pairs both hold. Sources joined by
+commas are pooled as tasks: list them in the same order in every argument, so that the n-th
+source pairs with the n-th.
 """
 
 import json
@@ -14,11 +17,31 @@ from pathlib import Path
 from workbench.experiment.statistics import paired_comparison, wilson_interval
 
 
-def outcomes(spec: str) -> dict[tuple[int, int], bool]:
-    run, condition = spec.rsplit(":", 1)
+def test_outcomes(results: Path, condition: str) -> dict[tuple[int, int], bool]:
+    if not results.is_file():
+        sys.exit(f"{results}: no such results.json")
+    doc = json.loads(results.read_text())
+    first = doc["eval_seeds"][0]
+    out = {(p["seed"], first + i): bool(ok)
+           for p in doc["policies"] if p["condition"] == condition
+           for i, ok in enumerate(p["outcomes"])}
+    if not out:
+        sys.exit(f"{results}: no policy of condition {condition!r}")
+    return out
+
+
+def outcomes(spec: str) -> dict[tuple[int, int, int], bool]:
+    sources, condition = spec.rsplit(":", 1)
+    return {(n, *key): ok for n, source in enumerate(sources.split(","))
+            for key, ok in source_outcomes(source, condition).items()}
+
+
+def source_outcomes(run: str, condition: str) -> dict[tuple[int, int], bool]:
+    if run.endswith(".json"):
+        return test_outcomes(Path(run), condition)
     files = sorted(Path(run, "validation").glob(f"{condition}_s*/eval.json"))
     if not files:
-        sys.exit(f"{spec}: no {run}/validation/{condition}_s*/eval.json")
+        sys.exit(f"{run}: no {run}/validation/{condition}_s*/eval.json")
     out = {}
     for f in files:
         seed = int(f.parent.name.rsplit("_s", 1)[1])
