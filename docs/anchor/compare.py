@@ -17,7 +17,7 @@ from pathlib import Path
 from workbench.experiment.statistics import paired_comparison, wilson_interval
 
 
-def test_outcomes(results: Path, condition: str) -> dict[tuple[int, int], bool]:
+def results_outcomes(results: Path, condition: str) -> dict[tuple[int, int], bool]:
     if not results.is_file():
         sys.exit(f"{results}: no such results.json")
     doc = json.loads(results.read_text())
@@ -38,7 +38,7 @@ def outcomes(spec: str) -> dict[tuple[int, int, int], bool]:
 
 def source_outcomes(run: str, condition: str) -> dict[tuple[int, int], bool]:
     if run.endswith(".json"):
-        return test_outcomes(Path(run), condition)
+        return results_outcomes(Path(run), condition)
     files = sorted(Path(run, "validation").glob(f"{condition}_s*/eval.json"))
     if not files:
         sys.exit(f"{run}: no {run}/validation/{condition}_s*/eval.json")
