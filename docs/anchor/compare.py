@@ -49,6 +49,8 @@ def source_outcomes(run: str, condition: str) -> dict[tuple[int, int], bool]:
     return out
 
 
+if not sys.argv[1:] or any(":" not in spec for spec in sys.argv[1:]):
+    sys.exit("usage: compare.py SOURCE_A:CONDITION SOURCE_B:CONDITION [...] (a run folder or a results.json)")
 runs = {spec: outcomes(spec) for spec in sys.argv[1:]}
 for spec, o in runs.items():
     k, n = sum(o.values()), len(o)
