@@ -58,9 +58,10 @@ def task_name(text: str) -> str:
 GROUPS = {   # --tasks keywords: which task files each names
     "all": lambda t: not t.realistic,                          # the clean scenes: the paper's four tasks
     "all-real": lambda t: bool(t.variation and t.cell and t.hold_s) and not t.derived,  # their variants
-    # the variants' mechanisms, some at a time (a derived file that adds one of its own is a variant of its base)
+    # derived files without a setting of their own (a derived file that adds one is a variant of its base):
+    # the variants' mechanisms some at a time, and the variants with their demonstrations on one day
     "ablation": lambda t: bool(t.derived) and not t.between_sessions and not t.derived.get("adds"),
-    "all-sessions": lambda t: bool(t.derived) and bool(t.between_sessions),   # the variants, demonstrations on one day
+    "all-sessions": lambda t: bool(t.derived) and bool(t.between_sessions) and not t.derived.get("adds"),
 }
 
 
