@@ -48,7 +48,7 @@ class Container:
 
 
 @dataclass
-class MovePenConfig:
+class MovePenConfig(objects.Stand):
     pen_region: Region
     container_region: Region
     pen: Pen
@@ -66,8 +66,9 @@ class MovePenTask(Task):
         poses = self.place_apart(rng, {"pen": c.pen_region, "container": c.container_region},
                                  {"pen": c.pen.length / 2, "container": c.container.footprint_radius})
         p, k = c.pen, c.container
+        c.build(world, *poses["pen"][:2], p.length / 2)
         world.objects["pen"] = objects.rod(world, *poses["pen"], p.radius, p.length, p.mass, p.color,
-                                           p.reflectivity, p.friction)
+                                           p.reflectivity, p.friction, z=c.riser)
         world.objects["container"] = objects.open_box(world, *poses["container"], k.inner, k.wall, k.height, k.mass,
                                                       k.color, k.reflectivity, k.friction)
 
@@ -89,9 +90,9 @@ class MovePenTask(Task):
         # Carry the pen along the container's longer inner side.
         box_yaw = quat_yaw(box_orn) + (0.0 if c.container.inner[0] >= c.container.inner[1] else np.pi / 2)
         carry_yaw = grasp_yaw(box_yaw)
-        grasp = np.array([pen[0], pen[1], c.pen.grasp_height]) + rng.uniform(-1, 1, 3) * e["offset"] * [1, 1, 0.5]
+        grasp = np.array([pen[0], pen[1], c.riser + c.pen.grasp_height]) + rng.uniform(-1, 1, 3) * e["offset"] * [1, 1, 0.5]
         above = grasp + [0.0, 0.0, e["approach_height"]]
-        carry_z = c.container.height + c.drop_height
+        carry_z = max(c.container.height, c.riser) + c.drop_height     # clear of the rim and of the stand
         return [
             Wait(e["start_wait"]),
             Move(above, yaw, e["transfer_speed"], tol=0.006),

@@ -7,8 +7,11 @@ bottom) unless stated, and returns the PyBullet body id.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+from typing import Annotated
 
 from ..sim.world import Part, World
+from ..utils.config import Colour, Unit, Within
 from .base import yaw_quat
 
 
@@ -49,11 +52,26 @@ def coaster(world: World, x: float, y: float, radius: float, height: float, colo
                           color=color, reflectivity=reflectivity, friction=0.8)
 
 
+@dataclass(kw_only=True)
+class Stand:
+    """A task config's stand: the object lies on a static disc `riser` m high (0: on the table), so
+    the height it is grasped at differs per episode when `[vary]` draws `riser`."""
+    riser: Annotated[float, Within(0.0, 0.2)] = 0.0
+    riser_color: Colour = (0.62, 0.48, 0.33, 1.0)     # cork
+    riser_reflectivity: Unit = 0.4
+
+    def build(self, world: World, x: float, y: float, radius: float) -> None:
+        """The disc under an object whose footprint has `radius`, 1.5 cm wider all round."""
+        if self.riser > 0:
+            world.objects["riser"] = coaster(world, x, y, radius + 0.015, self.riser, self.riser_color,
+                                             self.riser_reflectivity)
+
+
 def rod(world: World, x: float, y: float, yaw: float, radius: float, length: float, mass: float, color,
-        reflectivity: float, friction: float) -> int:
-    """A cylinder lying on the table along its local x axis (a pen); frame at its centre."""
+        reflectivity: float, friction: float, z: float = 0.0) -> int:
+    """A cylinder lying at height z along its local x axis (a pen); frame at its centre."""
     along_x = (0.0, math.sin(math.pi / 4), 0.0, math.cos(math.pi / 4))
-    return world.add_body([Part("cylinder", (radius, length), (0.0, 0.0, 0.0), along_x)], (x, y, radius),
+    return world.add_body([Part("cylinder", (radius, length), (0.0, 0.0, 0.0), along_x)], (x, y, z + radius),
                           yaw_quat(yaw), mass=mass, color=color, reflectivity=reflectivity, friction=friction)
 
 

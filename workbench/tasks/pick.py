@@ -7,9 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..devices.scripted import Grip, Move, Wait, grasp_yaw
-from typing import Annotated
-
-from ..utils.config import Colour, Unit, Within
+from ..utils.config import Colour, Unit
 from .base import ExpertTiming, Region, Task, quat_yaw
 from . import objects
 
@@ -43,14 +41,11 @@ class PickObject:
 
 
 @dataclass
-class PickConfig:
+class PickConfig(objects.Stand):
     region: Region
     object: PickObject
     lift: float = 0.10                  # m the object must rise above its start
     expert: ExpertTiming = field(default_factory=ExpertTiming)
-    riser: Annotated[float, Within(0.0, 0.2)] = 0.0   # m: height of a coaster the object stands on (vary it)
-    riser_color: Colour = (0.62, 0.48, 0.33, 1.0)     # cork
-    riser_reflectivity: Unit = 0.4
 
 
 class PickTask(Task):
@@ -60,9 +55,7 @@ class PickTask(Task):
         c = self.config
         pose = self.place_apart(rng, {"object": c.region}, {"object": c.object.footprint_radius})["object"]
         o = c.object
-        if c.riser > 0:
-            world.objects["riser"] = objects.coaster(world, pose[0], pose[1], o.footprint_radius + 0.015, c.riser,
-                                                     c.riser_color, c.riser_reflectivity)
+        c.build(world, pose[0], pose[1], o.footprint_radius)
         if o.shape == "cup":
             radius, height, wall = o.size
             body = objects.cup(world, *pose, radius, height, wall, o.mass, o.color, o.reflectivity, o.friction,
