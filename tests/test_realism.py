@@ -42,6 +42,17 @@ def test_vary_draws_each_setting_in_its_range_per_episode_and_seed(world, tmp_pa
     assert load_task("pick_cup").variation is None and not load_task("pick_cup").realistic
 
 
+@pytest.mark.parametrize("name, grasped", [("pick_cup", "object"), ("move_pen", "pen"), ("open_lid", "lid")])
+def test_every_task_kind_stands_its_object_on_the_riser(world, tmp_path, name, grasped):
+    """`riser` (objects.Stand) raises what the gripper grasps, on every kind, and the expert still succeeds."""
+    text = (TASKS_DIR / f"{name}.toml").read_text()
+    world.reset(3, load_task(name).build)
+    on_table = world.initial_poses[grasped][0][2]
+    result = run_episode(world, _task(tmp_path, "", name=f"{name}_stand", base="riser = 0.08\n" + text), seed=3)
+    assert result.success and "riser" in world.objects
+    assert world.initial_poses[grasped][0][2] - on_table == pytest.approx(0.08, abs=0.002)
+
+
 def test_a_clean_scene_is_what_it_was(world):
     """pick_cup draws nothing more than before: its episode is the committed one's (regression bag
     figures would change otherwise); here: the expert's outcome and length on seed 1."""

@@ -76,8 +76,9 @@ def rod(world: World, x: float, y: float, yaw: float, radius: float, length: flo
 
 
 def open_box(world: World, x: float, y: float, yaw: float, inner, wall: float, height: float, mass: float,
-             color, reflectivity: float, friction: float) -> int:
-    """A container open at the top, inner size (ix, iy), walls `wall` thick and `height` tall."""
+             color, reflectivity: float, friction: float, z: float = 0.0) -> int:
+    """A container open at the top, inner size (ix, iy), walls `wall` thick and `height` tall, its
+    bottom at height z."""
     ix, iy = inner
     ox, oy = ix / 2 + wall, iy / 2 + wall
     parts = [
@@ -87,7 +88,7 @@ def open_box(world: World, x: float, y: float, yaw: float, inner, wall: float, h
         Part("box", (ix / 2, wall / 2, height / 2), (0.0, iy / 2 + wall / 2, height / 2)),
         Part("box", (ix / 2, wall / 2, height / 2), (0.0, -iy / 2 - wall / 2, height / 2)),
     ]
-    return world.add_body(parts, (x, y, 0.0), yaw_quat(yaw), mass=mass, color=color,
+    return world.add_body(parts, (x, y, z), yaw_quat(yaw), mass=mass, color=color,
                           reflectivity=reflectivity, friction=friction)
 
 

@@ -29,7 +29,7 @@ class Lid:
 
 
 @dataclass
-class OpenLidConfig:
+class OpenLidConfig(objects.Stand):
     region: Region
     container: Container
     lid: Lid
@@ -46,9 +46,10 @@ class OpenLidTask(Task):
         c = self.config
         x, y, yaw = self.place_apart(rng, {"container": c.region}, {"container": c.container.footprint_radius})["container"]
         k, lid = c.container, c.lid
+        c.build(world, x, y, k.footprint_radius)
         world.objects["container"] = objects.open_box(world, x, y, yaw, k.inner, k.wall, k.height, k.mass, k.color,
-                                                      k.reflectivity, k.friction)
-        world.objects["lid"] = objects.lid(world, x, y, k.height + 0.0005, yaw, k.inner, k.wall, lid.thickness,
+                                                      k.reflectivity, k.friction, z=c.riser)
+        world.objects["lid"] = objects.lid(world, x, y, c.riser + k.height + 0.0005, yaw, k.inner, k.wall, lid.thickness,
                                            lid.handle, lid.mass, lid.color, lid.reflectivity, lid.friction)
 
     def success(self, world):
