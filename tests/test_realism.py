@@ -10,6 +10,7 @@ from workbench.record.collect import make_world, record_episode
 from workbench.record.episode import EpisodeLoop, run_episode
 from workbench.sim.cell import FrameClock
 from workbench.tasks import load_task, load_task_file
+from workbench.utils.config import load_toml
 from workbench.utils.errors import WorkbenchError
 from workbench.utils.paths import TASKS_DIR
 
@@ -393,6 +394,18 @@ def test_a_derived_file_adds_its_own_mechanisms_to_what_it_keeps(tmp_path):
     assert task.cell.front_camera_eye == (0.62, 0, 0.95)
     assert [e.key for e in task.variation.entries] == ["object.mass"]
     assert task.file_config.object == base.file_config.object and task.time_limit_s == base.time_limit_s
+
+
+def test_a_derived_file_adds_a_named_mount_as_its_own_cell_settings():
+    """`cell = "overhead"` in a derived file adds tasks/cells/overhead.toml's settings, as a `[cell]`
+    table of the same lines would: the files that share the mount hold it once."""
+    mount = load_toml(TASKS_DIR / "cells" / "overhead.toml")
+    for name in ("pick_cup_overhead", "pick_cup_shelf", "move_pen_shelf"):
+        task = load_task(name)
+        assert task.cell.front_camera_eye == tuple(mount["front_camera_eye"])
+        assert task.cell.front_camera_target == tuple(mount["front_camera_target"])
+        assert {"cell.front_camera_eye", "cell.front_camera_target"} <= set(task.derived["adds"])
+        assert task.cell.camera_latency == load_task(task.derived["base"]).cell.camera_latency   # the base's lab cell kept
 
 
 @pytest.mark.parametrize("text, message", [

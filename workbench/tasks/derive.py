@@ -12,7 +12,8 @@ variant gives it, and a change to the variant reaches it.
 
 A derived file may add mechanisms of its own (`[vary]` entries, `[cell]` settings, `hold_s`) to
 what it keeps, replacing a kept one of the same key: a variant of the variant that changes one
-thing, e.g. where the fixed camera is mounted. The record names them (`derived.adds`).
+thing, e.g. where the fixed camera is mounted (`cell = "overhead"` adds the settings of
+`tasks/cells/overhead.toml`, as a `[cell]` table of them would). The record names them (`derived.adds`).
 """
 
 from __future__ import annotations
