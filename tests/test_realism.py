@@ -405,7 +405,7 @@ def test_a_derived_file_adds_a_named_mount_as_its_own_cell_settings():
         assert task.cell.front_camera_eye == tuple(mount["front_camera_eye"])
         assert task.cell.front_camera_target == tuple(mount["front_camera_target"])
         assert {"cell.front_camera_eye", "cell.front_camera_target"} <= set(task.derived["adds"])
-        assert task.cell.camera_latency == load_task(task.derived["base"]).cell.camera_latency   # the base's lab cell kept
+        assert task.cell.camera_latency == load_task(task.derived["base"]).cell.camera_latency   # the base's lab cell
 
 
 @pytest.mark.parametrize("text, message", [

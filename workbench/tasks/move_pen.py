@@ -90,7 +90,8 @@ class MovePenTask(Task):
         # Carry the pen along the container's longer inner side.
         box_yaw = quat_yaw(box_orn) + (0.0 if c.container.inner[0] >= c.container.inner[1] else np.pi / 2)
         carry_yaw = grasp_yaw(box_yaw)
-        grasp = np.array([pen[0], pen[1], c.riser + c.pen.grasp_height]) + rng.uniform(-1, 1, 3) * e["offset"] * [1, 1, 0.5]
+        grasp = (np.array([pen[0], pen[1], c.riser + c.pen.grasp_height])
+                 + rng.uniform(-1, 1, 3) * e["offset"] * [1, 1, 0.5])
         above = grasp + [0.0, 0.0, e["approach_height"]]
         carry_z = max(c.container.height, c.riser) + c.drop_height     # clear of the rim and of the stand
         return [

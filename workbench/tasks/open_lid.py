@@ -49,8 +49,9 @@ class OpenLidTask(Task):
         c.build(world, x, y, k.footprint_radius)
         world.objects["container"] = objects.open_box(world, x, y, yaw, k.inner, k.wall, k.height, k.mass, k.color,
                                                       k.reflectivity, k.friction, z=c.riser)
-        world.objects["lid"] = objects.lid(world, x, y, c.riser + k.height + 0.0005, yaw, k.inner, k.wall, lid.thickness,
-                                           lid.handle, lid.mass, lid.color, lid.reflectivity, lid.friction)
+        world.objects["lid"] = objects.lid(world, x, y, c.riser + k.height + 0.0005, yaw, k.inner, k.wall,
+                                           lid.thickness, lid.handle, lid.mass, lid.color, lid.reflectivity,
+                                           lid.friction)
 
     def success(self, world):
         lid, _ = world.body_pose(world.objects["lid"])
