@@ -129,8 +129,8 @@ def test_grid_bad_input_is_one_line_before_anything_is_created(tiny_dataset, tmp
     before = snapshot(tmp_path)
     for args, expected in [
         (["--tasks", "pick_cup,nope"], "argument --tasks: unknown task 'nope'"),
-        (["--tasks", ","], "argument --tasks: no task given; expected all, all-real, ablation, all-sessions or a "
-                            "comma-separated list"),
+        (["--tasks", ","], "argument --tasks: no task given; expected all, all-real, ablation, all-sessions, all-shelf "
+                            "or a comma-separated list"),
         (["--tasks", "pick_cup,move_pen", "--data", str(tiny_dataset)], "--data is one task's dataset and --tasks "
                                                                          "names 2: omit --data"),
         (["--tasks", "pick_cup", "--ray", "127.0.0.1:9"], "--ray 127.0.0.1:9: no Ray cluster answers there"),

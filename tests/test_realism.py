@@ -54,6 +54,20 @@ def test_every_task_kind_stands_its_object_on_the_riser(world, tmp_path, name, g
     assert world.initial_poses[grasped][0][2] - on_table == pytest.approx(0.08, abs=0.002)
 
 
+def test_the_stand_reaches_riser_margin_beyond_the_objects_footprint(world, tmp_path):
+    """`riser_margin` sets how far the stand reaches beyond the object (a coaster's 1.5 cm by default)."""
+    import pybullet as pb
+
+    for margin in (None, 0.08):
+        extra = "" if margin is None else f"riser_margin = {margin}\n"
+        task = _task(tmp_path, "", name=f"stand_{margin}", base="riser = 0.05\n" + extra + BASE)
+        world.reset(3, task.build)
+        (shape,) = pb.getCollisionShapeData(world.objects["riser"], -1, physicsClientId=world.client)
+        height, radius = shape[3][:2]
+        assert height == pytest.approx(0.05)
+        assert radius == pytest.approx(task.config.object.footprint_radius + (margin or 0.015))
+
+
 def test_a_clean_scene_is_what_it_was(world):
     """pick_cup draws nothing more than before: its episode is the committed one's (regression bag
     figures would change otherwise); here: the expert's outcome and length on seed 1."""
@@ -340,6 +354,7 @@ def test_tasks_all_is_the_papers_four_and_all_real_their_variants():
     assert task_list("all") == ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
     assert task_list("all-real") == ["move_pen_real", "open_lid_real", "pick_cup_real", "pick_sponge_real"]
     assert task_list("ablation") == [f"pick_cup_only_{m}" for m in ("cameras", "height", "hold", "looks", "objects")]
+    assert task_list("all-shelf") == [f"{t}_shelf" for t in ("move_pen", "open_lid", "pick_cup", "pick_sponge")]
 
 
 def _settings(task) -> dict:

@@ -411,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--episodes", type=int_range(1), default=50, help="experts: seeds per task (default 50)")
     bench.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=2, help="experts: processes (default 2)")
     bench.add_argument("--tasks", type=task_list, metavar="T[,T...]",
-                       help="experts: all, all-real, ablation, all-sessions or comma-separated task names "
+                       help="experts: all, all-real, ablation, all-sessions, all-shelf or comma-separated task names "
                             "(default: every task file)")
     bench.add_argument("--takes", type=int_range(1), default=50,
                        help="teleop: saved takes of the memory session (default 50)")

@@ -21,7 +21,8 @@ def add_run_parser(sub) -> None:
     which.add_argument("--tasks", type=task_list, metavar="T[,T...]",
                        help="the grid: all (the paper's four clean scenes), all-real (their realistic variants), "
                             "ablation (the variants' mechanisms one at a time), all-sessions (the variants with "
-                            "their demonstrations recorded on one day), or comma-separated task names; "
+                            "their demonstrations recorded on one day), all-shelf (the variants seen from above, the "
+                            "object on a stand), or comma-separated task names; "
                             "each task's run in OUT/<task>, the tables across tasks in OUT")
     run.add_argument("--out", type=out_dir, required=True,
                      help="the run's folder (created; the same command on it again resumes it)")

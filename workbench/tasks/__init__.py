@@ -62,6 +62,8 @@ GROUPS = {   # --tasks keywords: which task files each names
     # the variants' mechanisms some at a time, and the variants with their demonstrations on one day
     "ablation": lambda t: bool(t.derived) and not t.between_sessions and not t.derived.get("adds"),
     "all-sessions": lambda t: bool(t.derived) and bool(t.between_sessions) and not t.derived.get("adds"),
+    # the variants seen from above with the object on a stand of unknown height
+    "all-shelf": lambda t: t.name.endswith("_shelf"),
 }
 
 

@@ -57,13 +57,14 @@ class Stand:
     """A task config's stand: the object lies on a static disc `riser` m high (0: on the table), so
     the height it is grasped at differs per episode when `[vary]` draws `riser`."""
     riser: Annotated[float, Within(0.0, 0.2)] = 0.0
+    riser_margin: Annotated[float, Within(0.0, 0.2)] = 0.015   # m beyond the footprint: a coaster's
     riser_color: Colour = (0.62, 0.48, 0.33, 1.0)     # cork
     riser_reflectivity: Unit = 0.4
 
     def build(self, world: World, x: float, y: float, radius: float) -> None:
-        """The disc under an object whose footprint has `radius`, 1.5 cm wider all round."""
+        """The disc under an object whose footprint has `radius`, `riser_margin` wider all round."""
         if self.riser > 0:
-            world.objects["riser"] = coaster(world, x, y, radius + 0.015, self.riser, self.riser_color,
+            world.objects["riser"] = coaster(world, x, y, radius + self.riser_margin, self.riser, self.riser_color,
                                              self.riser_reflectivity)
 
 
