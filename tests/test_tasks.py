@@ -19,7 +19,8 @@ CLEAN = ["move_pen", "open_lid", "pick_cup", "pick_sponge"]
 REALISTIC = ["move_pen_overhead", "move_pen_real", "move_pen_shelf", "open_lid_overhead", "open_lid_real",
              "open_lid_shelf", "pick_cup_distractors", "pick_cup_flange", "pick_cup_overhead",
              "pick_cup_overhead_sessions", "pick_cup_real", "pick_cup_shelf", "pick_cup_textures",
-             "pick_sponge_overhead", "pick_sponge_real", "pick_sponge_shelf", "pick_sponge_wide_stand"]
+             "pick_sponge_overhead", "pick_sponge_high_stand", "pick_sponge_real",
+             "pick_sponge_shelf", "pick_sponge_wide_stand"]
 TASKS = sorted(CLEAN + REALISTIC)
 ABLATION = [f"pick_cup_only_{m}" for m in ("cameras", "height", "hold", "looks", "objects")]
 SESSIONS = [f"{t}_sessions" for t in CLEAN]          # derived, like the ablation: the variants, demonstrations on one day
