@@ -129,6 +129,7 @@ def test_grid_bad_input_is_one_line_before_anything_is_created(tiny_dataset, tmp
     before = snapshot(tmp_path)
     for args, expected in [
         (["--tasks", "pick_cup,nope"], "argument --tasks: unknown task 'nope'"),
+        (["--tasks", "all-shelff"], "; or a group: all, all-real, ablation, all-sessions, all-shelf"),
         (["--tasks", ","], "argument --tasks: no task given; expected all, all-real, ablation, all-sessions, all-shelf "
                             "or a comma-separated list"),
         (["--tasks", "pick_cup,move_pen", "--data", str(tiny_dataset)], "--data is one task's dataset and --tasks "

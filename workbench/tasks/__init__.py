@@ -76,7 +76,11 @@ def task_list(text: str) -> list[str]:
     if not names:
         raise argparse.ArgumentTypeError(f"no task given; expected {', '.join(GROUPS)} or a comma-separated list "
                                          f"of: {', '.join(task_names())}")
-    return [task_name(n) for n in names]
+    try:
+        return [check_task_name(n) for n in names]
+    except WorkbenchError as e:           # one name may be a misspelt group keyword
+        hint = f"; or a group: {', '.join(GROUPS)}" if len(names) == 1 else ""
+        raise argparse.ArgumentTypeError(f"{e}{hint}") from None
 
 
 __all__ = ["KINDS", "Task", "check_task_name", "load_task", "load_task_file", "task_list", "task_name", "task_names"]
