@@ -77,10 +77,11 @@ def task_list(text: str) -> list[str]:
         raise argparse.ArgumentTypeError(f"no task given; expected {', '.join(GROUPS)} or a comma-separated list "
                                          f"of: {', '.join(task_names())}")
     try:
-        return [check_task_name(n) for n in names]
-    except WorkbenchError as e:           # one name may be a misspelt group keyword
-        hint = f"; or a group: {', '.join(GROUPS)}" if len(names) == 1 else ""
-        raise argparse.ArgumentTypeError(f"{e}{hint}") from None
+        return [task_name(n) for n in names]
+    except argparse.ArgumentTypeError as e:
+        if len(names) > 1:
+            raise
+        raise argparse.ArgumentTypeError(f"{e}; or a group: {', '.join(GROUPS)}") from None   # a misspelt group?
 
 
 __all__ = ["KINDS", "Task", "check_task_name", "load_task", "load_task_file", "task_list", "task_name", "task_names"]
