@@ -1,8 +1,9 @@
 """The ablation's rows pooled over seeds (docs/ablation/README.md).
 
-    python docs/ablation/pool.py [TASK ...]
+    python docs/ablation/pool.py [TASK | FOLDER ...]
 
-Each task's outcomes: its `results.json` (the runs of 2026-12-18) and every
+TASK: one of the five (objects, height, looks, cameras, hold; default all five), or a task's
+folder of the same layout elsewhere (docs/clutter/pick_cup_distractors). Each task's outcomes: its `results.json` (the runs of 2026-12-18) and every
 `<task>/seed<N>/<condition>.eval.json` added later, keyed by (policy seed, trial seed), so that
 vision only and PROPRA pair on the same placements. Prints one markdown row per task.
 """
@@ -34,7 +35,7 @@ def outcomes(task: Path, condition: str) -> tuple[dict, dict]:
 
 
 def row(name: str) -> str:
-    task = HERE / f"pick_cup_only_{name}"
+    task = Path(name) if "/" in name else HERE / f"pick_cup_only_{name.removeprefix('pick_cup_only_')}"
     (vis, vis_nc), (pro, pro_nc) = outcomes(task, "vision"), outcomes(task, "propra")
     keys = sorted(set(vis) & set(pro))
     seeds = sorted({s for s, _ in keys})
@@ -49,10 +50,10 @@ def row(name: str) -> str:
     p = "< 0.001" if c["p_value"] < 0.001 else f"{c['p_value']:.2f}"
     diff = f"{c['diff_pct']:+.1f} [{c['ci95_pct'][0]:+.0f}, {c['ci95_pct'][1]:+.0f}]".replace("-", "−")
     nc = " / ".join(f"{sum(v[1] for v in d.values())} of {sum(v[0] for v in d.values())}" for d in (vis_nc, pro_nc))
-    return (f"| `pick_cup_only_{name}` | {len(seeds)} | {cells[0]} | {cells[1]} | "
+    return (f"| `{task.name}` | {len(seeds)} | {cells[0]} | {cells[1]} | "
             f"{'**' + diff + '**' if c['resolved'] else diff} | {c['only_a']} / {c['only_b']} | {p} | "
             f"{nc} (seeds {', '.join(str(s) for s in sorted(vis_nc))}) |")
 
 
 for name in sys.argv[1:] or TASKS:
-    print(row(name.removeprefix("pick_cup_only_")))
+    print(row(name))
