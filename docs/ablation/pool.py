@@ -3,9 +3,10 @@
     python docs/ablation/pool.py [TASK | FOLDER ...]
 
 TASK: one of the five (objects, height, looks, cameras, hold; default all five), or a task's
-folder of the same layout elsewhere (docs/clutter/pick_cup_distractors). Each task's outcomes: its `results.json` (the runs of 2026-12-18) and every
-`<task>/seed<N>/<condition>.eval.json` added later, keyed by (policy seed, trial seed), so that
-vision only and PROPRA pair on the same placements. Prints one markdown row per task.
+folder of the same layout elsewhere (docs/clutter/pick_cup_distractors). Each task's outcomes: its
+`results.json` (the first runs) and every `<task>/seed<N>/<condition>.eval.json` added later, keyed
+by (policy seed, trial seed), so that vision only and PROPRA pair on the same placements. Prints one
+markdown row per task, McNemar p to two significant digits as the README gives it.
 """
 
 import json
@@ -47,7 +48,7 @@ def row(name: str) -> str:
                              for s in seeds)
         cells.append(f"{k} / {n} = {100 * k / n:.1f} % [{100 * lo:.0f}, {100 * hi:.0f}] ({per_seed})")
     c = paired_comparison([pro[k] for k in keys], [vis[k] for k in keys])
-    p = "< 0.001" if c["p_value"] < 0.001 else f"{c['p_value']:.2f}"
+    p = "< 0.001" if c["p_value"] < 0.001 else f"{c['p_value']:.2g}"
     diff = f"{c['diff_pct']:+.1f} [{c['ci95_pct'][0]:+.0f}, {c['ci95_pct'][1]:+.0f}]".replace("-", "−")
     nc = " / ".join(f"{sum(v[1] for v in d.values())} of {sum(v[0] for v in d.values())}" for d in (vis_nc, pro_nc))
     return (f"| `{task.name}` | {len(seeds)} | {cells[0]} | {cells[1]} | "
