@@ -189,12 +189,16 @@ def _cmd_train(args) -> int:
     if args.obs == "vision+sensors" and not (args.encoders or args.no_encoders):
         raise WorkbenchError("--obs vision+sensors needs --encoders RUN (a `workbench pretrain` run) or "
                              "--no-encoders (randomly initialised sensor encoders)")
+    if args.resume and args.random_shift is not None:
+        raise WorkbenchError("--random-shift applies to a new run; --resume continues with the run's own config")
     if args.rerun:
         require_viewer()
+    overrides = {"random_shift": args.random_shift} if args.random_shift is not None else None
     try:
         s = train(Path(args.data), args.out, Path(args.encoders) if args.encoders else None, obs=args.obs,
                   preset=args.preset, seed=args.seed, epochs=args.epochs, resume=args.resume,
-                  overwrite=args.overwrite, device=args.device, rerun=args.rerun, rerun_save=args.rerun_save)
+                  overwrite=args.overwrite, device=args.device, rerun=args.rerun, rerun_save=args.rerun_save,
+                  overrides=overrides)
     except TrainingInterrupted as e:
         s = e.summary
         kept = (f"keeps the checkpoint of epoch {s['epochs']} of {s['of']} (--resume continues it)" if s["epochs"]
@@ -367,6 +371,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--preset", choices=["quick", "paper"], default="quick")
     tr.add_argument("--seed", type=seed_int, default=0)
     tr.add_argument("--epochs", type=int_range(1), help="override the preset's number of epochs")
+    tr.add_argument("--random-shift", type=int_range(0, 32), metavar="PX",
+                    help="override the preset's image augmentation: shift by up to PX pixels (quick: 4; paper and "
+                         "0: none)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     tr.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                     help="auto: CUDA (bf16 autocast) when present, else CPU")
