@@ -263,6 +263,10 @@ def test_train_and_eval_bad_input(tiny_policy, tiny_dataset, tmp_path, capsys):
         (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--seed", "-1", "--no-encoders"],
          "--seed"),
         (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p")], "needs --encoders RUN"),
+        (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--no-encoders", "--random-shift",
+          "33"], "--random-shift: expected an integer in 0..32"),
+        (["train", "--data", str(tiny_dataset), "--out", str(tiny_policy), "--no-encoders", "--resume",
+          "--random-shift", "0"], "--random-shift applies to a new run"),
         (["train", "--data", str(tiny_dataset), "--out", str(tiny_policy), "--no-encoders"], "already holds a train run (complete); pass --overwrite"),
         (["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--encoders", str(tiny_policy)],
          "holds a train run (expected the folder of a `workbench pretrain` run)"),
@@ -282,6 +286,25 @@ def test_train_and_eval_bad_input(tiny_policy, tiny_dataset, tmp_path, capsys):
     (broken / "config.json").write_text((tiny_policy / "config.json").read_text())
     with pytest.raises(WorkbenchError, match="no policy_ema.safetensors"):
         load_policy(broken)
+
+
+def test_random_shift_flag_overrides_the_presets_augmentation(tiny_dataset, tmp_path, monkeypatch):
+    import workbench.learn.train as learn_train
+    seen = []
+
+    class Called(Exception):
+        pass
+
+    def stub(*args, **kw):
+        seen.append(kw["overrides"])
+        raise Called
+
+    monkeypatch.setattr(learn_train, "train", stub)          # the verb imports it when it runs
+    for extra, expected in (([], None), (["--random-shift", "0"], {"random_shift": 0})):
+        with pytest.raises(Called):
+            main(["train", "--data", str(tiny_dataset), "--out", str(tmp_path / "p"), "--no-encoders", *extra])
+        assert seen.pop() == expected
+    assert PRESETS["quick"].random_shift == 4 and PRESETS["paper"].random_shift == 0
 
 
 def test_encoder_channels_must_match_the_dataset(tiny_dataset, tmp_path):
