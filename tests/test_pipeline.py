@@ -177,20 +177,21 @@ def test_mean_and_sample_sd_as_the_paper_reports_them():
 def test_failure_summary_pools_how_the_failures_ended():
     from workbench.experiment.report import _failure_lines
     closed = lambda xy, dz: {"step": 100, "xy_m": xy, "dz_m": dz}   # noqa: E731
-    trials = [{"success": True, "contact_onset": 50, "closed": closed(0.0, 0.06)},
-              {"success": False, "contact_onset": None, "closed": None},
-              {"success": False, "contact_onset": None, "closed": closed(0.08, 0.20)},
-              {"success": False, "contact_onset": 90, "closed": closed(0.02, 0.05)},
-              {"success": False, "contact_onset": 95, "closed": closed(0.03, 0.07)}]
+    trials = [{"success": True, "contact_onset": 50, "closed": closed(0.0, 0.06), "lifted_m": 0.1},
+              {"success": False, "contact_onset": None, "closed": None, "lifted_m": 0.0},
+              {"success": False, "contact_onset": None, "closed": closed(0.08, 0.20), "lifted_m": 0.001},
+              {"success": False, "contact_onset": 90, "closed": closed(0.02, 0.05), "lifted_m": 0.06},
+              {"success": False, "contact_onset": 95, "closed": closed(0.03, 0.07), "lifted_m": 0.0199}]
     f = failure_summary(trials)                       # the success is not among them
     assert f == {"failures": 4, "without_contact": 2, "never_closed": 1, "closed_xy_cm_median": 3.0,
-                 "closed_dz_cm_median": 7.0}
-    old = failure_summary([{k: v for k, v in t.items() if k != "closed"} for t in trials])   # an earlier eval.json
-    assert old["failures"] == 4 and old["without_contact"] == 2 and old["never_closed"] is None
+                 "closed_dz_cm_median": 7.0, "lifted": 1}
+    old = failure_summary([{k: v for k, v in t.items() if k not in ("closed", "lifted_m")} for t in trials])
+    assert old["failures"] == 4 and old["without_contact"] == 2 and old["never_closed"] is None  # an earlier eval.json
+    assert old["lifted"] is None
     r = {"conditions": ["vision", "propra"], "success_pct": {"vision": {"label": "Vision only", "failures": f},
                                                              "propra": {"label": "PROPRA", "failures": old}}}
     lines = _failure_lines(r)
-    assert "| Vision only | 4 | 2 | 1 | 3 | 7 |" in lines and "| PROPRA | 4 | 2 | – | – | – |" in lines
+    assert "| Vision only | 4 | 2 | 1 | 3 | 7 | 1 |" in lines and "| PROPRA | 4 | 2 | – | – | – | – |" in lines
     none_failed = {"failures": 0, "without_contact": 0, "never_closed": 0}
     assert _failure_lines({"conditions": ["vision"], "success_pct": {"vision": {"failures": none_failed}}}) == []
 
@@ -268,11 +269,27 @@ def test_run_refuses_an_out_holding_another_tasks_run_or_another_verbs(tiny_poli
 def test_run_refuses_other_settings_on_a_finished_run(tmp_path, tiny_dataset, capsys):
     out = tmp_path / "run"
     settings = {"preset": "quick", "data": str(tiny_dataset.resolve()), "episodes": None, "image_size": None,
-                "epochs": 10, "pretrain_epochs": {}}
+                "epochs": 10, "pretrain_epochs": {"propra": 10, "image": 10, "image-pair": 10}}
     with RunFolder(out, "run", resume=True, info={"task": "pick_cup", "settings": settings}) as folder:
         folder.finish()
     rc = _rc(["run", "--task", "pick_cup", "--data", tiny_dataset, "--epochs", "3", "--out", out])
     assert_one_error(rc, capsys.readouterr().err, "run", f"--out {out} holds a run with epochs 10, asked for 3")
+    rc = _rc(["run", "--task", "pick_cup", "--data", tiny_dataset, "--epochs", "10", "--random-shift", "0",
+              "--out", out])            # a run from before --random-shift trained with its preset's shift
+    assert_one_error(rc, capsys.readouterr().err, "run", f"--out {out} holds a run with random_shift 4, asked for 0")
+
+
+def test_run_random_shift_reaches_every_policy_and_the_runs_settings(tiny_dataset, tmp_path, monkeypatch):
+    from workbench.experiment import stages
+    from workbench.experiment.config import RunConfig
+    from workbench.experiment.plan import RunPlan
+    seen = []
+    monkeypatch.setattr(tr, "train", lambda *a, **kw: seen.append(kw["overrides"]))    # _train imports it
+    for shift, expected, recorded in ((None, None, 4), (0, {"random_shift": 0}, 0)):
+        plan = RunPlan(RunConfig(task="pick_cup", out=tmp_path / f"r{shift}", data=tiny_dataset,
+                                 conditions=("vision",), random_shift=shift))
+        stages._train(plan, next(s for s in plan.stages if s.kind == "train"))
+        assert seen.pop() == expected and plan.settings["random_shift"] == recorded
 
 
 # --- eval as a CI gate ------------------------------------------------------------------------------

@@ -8,8 +8,8 @@ import signal
 import sys
 from pathlib import Path
 
-from .utils.cliargs import (MAX_WORKERS, Parser, add_anchor_flag, add_ray_flag, add_rerun_flags, dataset_dir, exit_code,
-                             float_range, int_range, out_dir, out_file, run_of, seed_int)
+from .utils.cliargs import (MAX_WORKERS, Parser, add_anchor_flag, add_random_shift_flag, add_ray_flag, add_rerun_flags,
+                             dataset_dir, exit_code, float_range, int_range, out_dir, out_file, run_of, seed_int)
 from .utils.errors import WorkbenchError
 from .utils.streams import guard_streams
 
@@ -228,6 +228,7 @@ def _cmd_eval(args) -> int:
     rows = [{"seed": t["seed"], "success": "yes" if t["success"] else "no", "steps": t["steps"],
              "contact": "-" if t["contact_onset"] is None else t["contact_onset"],
              "closed_cm": "-" if not t.get("closed") else f"{100 * t['closed']['xy_m']:.1f}",
+             "lifted_cm": f"{100 * t['lifted_m']:.1f}",
              "t_success_s": "-" if t["time_to_success_s"] is None else t["time_to_success_s"],
              "infer_ms": t["inference_ms_median"]} for t in r["per_trial"]]
     if args.junit:                          # written before it is announced
@@ -371,9 +372,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--preset", choices=["quick", "paper"], default="quick")
     tr.add_argument("--seed", type=seed_int, default=0)
     tr.add_argument("--epochs", type=int_range(1), help="override the preset's number of epochs")
-    tr.add_argument("--random-shift", type=int_range(0, 32), metavar="PX",
-                    help="override the preset's image augmentation: shift by up to PX pixels (quick: 4; paper and "
-                         "0: none)")
+    add_random_shift_flag(tr)
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     tr.add_argument("--device", choices=["auto", "cpu", "cuda"], default="auto",
                     help="auto: CUDA (bf16 autocast) when present, else CPU")

@@ -8,7 +8,8 @@ import sys
 from pathlib import Path
 
 from ..tasks import task_list, task_name
-from ..utils.cliargs import MAX_WORKERS, add_anchor_flag, add_ray_flag, add_rerun_flags, dataset_dir, int_range, out_dir
+from ..utils.cliargs import (MAX_WORKERS, add_anchor_flag, add_random_shift_flag, add_ray_flag, add_rerun_flags,
+                              dataset_dir, int_range, out_dir)
 from .config import EXTRA, ORDER, PROBE_EPISODES, TRIALS, RunConfig, RunInterrupted, parse_conditions
 
 
@@ -49,6 +50,7 @@ def add_run_parser(sub) -> None:
                      help="camera resolution of the collected data (default 96 with --preset quick, 224 with paper)")
     run.add_argument("--epochs", type=int_range(1), help="policy epochs (default: the preset's)")
     run.add_argument("--pretrain-epochs", type=int_range(1), help="pretraining epochs (default: the preset's)")
+    add_random_shift_flag(run)
     add_anchor_flag(run)
     run.add_argument("--max-steps", type=int_range(1), help="cap each rollout at this many control steps")
     run.add_argument("--workers", type=int_range(1, MAX_WORKERS), default=2,
@@ -69,6 +71,7 @@ def cmd_run(args) -> int:
                     probe_episodes=args.probe_episodes, image_weights=Path(args.image_weights) if args.image_weights
                     else None, data=Path(args.data) if args.data else None, episodes=args.episodes,
                     image_size=args.image_size, epochs=args.epochs, pretrain_epochs=args.pretrain_epochs,
+                    random_shift=args.random_shift,
                     anchor=args.anchor, max_steps=args.max_steps, workers=args.workers, rerun=args.rerun,
                     rerun_save=args.rerun_save, ray=args.ray)
     if cfg.ray is not None:

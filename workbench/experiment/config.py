@@ -82,6 +82,7 @@ class RunConfig:
     image_size: int | None = None           # when collecting (default 96 for quick, 224 for paper)
     epochs: int | None = None               # policy epochs (default: the preset's)
     pretrain_epochs: int | None = None      # pretraining epochs, every method (default: the preset's)
+    random_shift: int | None = None         # the policy images' training shift, px (default: the preset's)
     anchor: str = "absolute"                # PROPRA's anchor h_t: the paper's, or "relative" (learn.samples)
     max_steps: int | None = None            # cap on each rollout (default: the task's time limit)
     workers: int = 2                        # collection and evaluation processes

@@ -17,7 +17,7 @@ every rollout recorded; an analyze file made with the same holdout — and is th
 as the stages it depends on are skipped too. A train run that was interrupted after its first
 epoch continues from its last checkpoint (`train --resume`); anything else unfinished (a
 pretraining stopped early, a run that crashed, an evaluation cut short) is done again from its
-start. The settings that finished stages depend on (preset, data, epochs, image size, episodes)
+start. The settings that finished stages depend on (preset, data, epochs, image shift, image size, episodes)
 are kept in run.json, and a rerun that asks for others is refused; conditions and seeds may be
 added, and --trials or --max-steps changes redo only the evaluations.
 """
@@ -86,6 +86,7 @@ class RunPlan:
             "epochs": self.policy_epochs, "pretrain_epochs": self.pretrain_epochs,
             "image_weights": str(Path(cfg.image_weights).resolve()) if cfg.image_weights else None,
             "anchor": cfg.anchor,
+            "random_shift": tr.PRESETS[cfg.preset].random_shift if cfg.random_shift is None else cfg.random_shift,
         }
         self._check_out()
         self.data_episodes = self.episodes if self.collecting else self._check_data()
@@ -116,7 +117,10 @@ class RunPlan:
         if marker.get("task") != self.cfg.task:
             raise WorkbenchError(f"--out {out} holds a `workbench run` of task {marker.get('task')}, "
                                  f"asked for --task {self.cfg.task}; choose another --out")
+        from ..learn.train import PRESETS
         old = {"anchor": "absolute", **(marker.get("settings") or {})}     # runs from before --anchor
+        if old.get("preset") in PRESETS:                                    # and from before --random-shift
+            old.setdefault("random_shift", PRESETS[old["preset"]].random_shift)
         for key, value in self.settings.items():
             if key in old and old[key] != value:
                 raise WorkbenchError(f"--out {out} holds a run with {key} {old[key]!r}, asked for {value!r}; its "

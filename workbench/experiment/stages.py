@@ -51,7 +51,8 @@ def _train(plan: RunPlan, stage: Stage) -> None:
     encoders = plan.layout.pretrain(cond.method, seed) if cond.method else None
     train(plan.layout.data, plan.layout.policy(condition, seed), encoders, obs=cond.obs,
           preset=plan.cfg.preset, seed=seed, epochs=plan.cfg.epochs, resume=stage.status == "resume",
-          overwrite=stage.status == "redo", progress=plan.cfg.progress)
+          overwrite=stage.status == "redo", progress=plan.cfg.progress,
+          overrides=None if plan.cfg.random_shift is None else {"random_shift": plan.cfg.random_shift})
 
 
 def _eval(plan: RunPlan, stage: Stage) -> None:

@@ -173,6 +173,12 @@ def add_anchor_flag(p: argparse.ArgumentParser) -> None:
                         "withheld, the arm's targets relative to a_t's, so the anchor cannot name the placement)")
 
 
+def add_random_shift_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--random-shift", type=int_range(0, 32), metavar="PX",
+                   help="override the preset's image augmentation: shift by up to PX pixels (quick: 4; paper and "
+                        "0: none)")
+
+
 def add_ray_flag(p: argparse.ArgumentParser, what: str = "the --workers are Ray actors") -> None:
     p.add_argument("--ray", nargs="?", const="", metavar="ADDRESS", help=f"{what} (pip install -e '.[ray]'); "
                    "ADDRESS as ray.init takes it: none (local or RAY_ADDRESS), auto, HOST:PORT")
