@@ -177,17 +177,17 @@ def test_mean_and_sample_sd_as_the_paper_reports_them():
 def test_failure_summary_pools_how_the_failures_ended():
     from workbench.experiment.report import _failure_lines
     closed = lambda xy, dz: {"step": 100, "xy_m": xy, "dz_m": dz}   # noqa: E731
-    trials = [{"success": True, "contact_onset": 50, "closed": closed(0.0, 0.06), "lifted_m": 0.1},
-              {"success": False, "contact_onset": None, "closed": None, "lifted_m": 0.0},
-              {"success": False, "contact_onset": None, "closed": closed(0.08, 0.20), "lifted_m": 0.001},
-              {"success": False, "contact_onset": 90, "closed": closed(0.02, 0.05), "lifted_m": 0.06},
-              {"success": False, "contact_onset": 95, "closed": closed(0.03, 0.07), "lifted_m": 0.0199}]
+    trials = [{"success": True, "contact_onset": 50, "closed": closed(0.0, 0.06), "held_s": 2.0},
+              {"success": False, "contact_onset": None, "closed": None, "held_s": 0.0},
+              {"success": False, "contact_onset": None, "closed": closed(0.08, 0.20), "held_s": 0.1},
+              {"success": False, "contact_onset": 90, "closed": closed(0.02, 0.05), "held_s": 3.0},
+              {"success": False, "contact_onset": 95, "closed": closed(0.03, 0.07), "held_s": 0.467}]
     f = failure_summary(trials)                       # the success is not among them
     assert f == {"failures": 4, "without_contact": 2, "never_closed": 1, "closed_xy_cm_median": 3.0,
-                 "closed_dz_cm_median": 7.0, "lifted": 1}
-    old = failure_summary([{k: v for k, v in t.items() if k not in ("closed", "lifted_m")} for t in trials])
+                 "closed_dz_cm_median": 7.0, "held": 1}
+    old = failure_summary([{k: v for k, v in t.items() if k not in ("closed", "held_s")} for t in trials])
     assert old["failures"] == 4 and old["without_contact"] == 2 and old["never_closed"] is None  # an earlier eval.json
-    assert old["lifted"] is None
+    assert old["held"] is None
     r = {"conditions": ["vision", "propra"], "success_pct": {"vision": {"label": "Vision only", "failures": f},
                                                              "propra": {"label": "PROPRA", "failures": old}}}
     lines = _failure_lines(r)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from workbench.experiment.evaluate import LIFTED_M, EvalConfig, below_floor, evaluate
+from workbench.experiment.evaluate import HELD_S, EvalConfig, below_floor, evaluate
 
 CHECKPOINT = Path(__file__).parent / "data" / "pick_cup_policy"
 SPEC = CHECKPOINT / "regression.json"
@@ -55,7 +55,7 @@ def test_committed_policy_keeps_its_success_rate_on_fixed_seeds(tmp_path):
     for t in held:
         assert t["success_step"] is not None and t["steps"] >= t["success_step"] + 29 and not t["timed_out"]
         assert t["contact_onset"] is not None and t["contact_onset"] < t["success_step"]      # it grasped the cup
-        assert t["lifted_m"] >= LIFTED_M                                                      # and lifted it
+        assert t["held_s"] >= HELD_S                                                          # and held it
 
 
 @pytest.mark.slow

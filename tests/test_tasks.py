@@ -97,18 +97,20 @@ def test_expert_succeeds_and_doing_nothing_fails(world, name):
 @pytest.mark.parametrize("name", ["pick_cup", "move_pen", "open_lid"])
 def test_the_expert_closes_the_gripper_on_the_grasp_object(world, name):
     """eval's closing offset, on the scripted expert (it lines up within its few mm): small, and
-    the object is the one grasped (the pen, not the container; the lid's handle, above the box)."""
+    the object is the one grasped (the pen, not the container; the lid's handle, above the box).
+    And eval's `held_s`: the object is in the gripper only after the close, for a while."""
     from workbench.experiment.evaluate import closing_offset
     from workbench.record.episode import EpisodeLoop
     task = load_task(name)
     loop = EpisodeLoop(world, task, 3)
-    closed = None
-    while closed is None and not loop.finished:
+    closed, held = None, []
+    while not loop.finished:
         _, action = loop.step()
-        if action[6] < GRIPPER_MAX / 2:
+        held.append(world.in_gripper(task.grasp_object))
+        if closed is None and action[6] < GRIPPER_MAX / 2:
             closed = closing_offset(world, task, loop.t - 1)
-    assert closed is not None and closed["step"] == loop.t - 1
-    assert closed["xy_m"] < 0.015 and 0.0 < closed["dz_m"] < 0.1
+    assert closed is not None and closed["xy_m"] < 0.015 and 0.0 < closed["dz_m"] < 0.1
+    assert not any(held[:closed["step"] + 1]) and sum(held) >= world.config.control_hz
 
 
 def test_evaluation_stops_once_success_has_held(world):

@@ -228,7 +228,7 @@ def _cmd_eval(args) -> int:
     rows = [{"seed": t["seed"], "success": "yes" if t["success"] else "no", "steps": t["steps"],
              "contact": "-" if t["contact_onset"] is None else t["contact_onset"],
              "closed_cm": "-" if not t.get("closed") else f"{100 * t['closed']['xy_m']:.1f}",
-             "lifted_cm": f"{100 * t['lifted_m']:.1f}",
+             "held_s": t["held_s"],
              "t_success_s": "-" if t["time_to_success_s"] is None else t["time_to_success_s"],
              "infer_ms": t["inference_ms_median"]} for t in r["per_trial"]]
     if args.junit:                          # written before it is announced

@@ -9,8 +9,8 @@ Trials fan out over worker processes; each trial depends only on its seed (the w
 from it, the diffusion noise is seeded by it, torch runs on one thread), so the results are the
 same for any number of workers. Nothing the policy sees comes from simulator state; the report
 reads it for the task's success predicate and for where the gripper first closed against the
-object (beside it, above it: how a rollout failed) and how high the object rose, besides the
-contact onset from the tactile stream.
+object (beside it, above it: how a rollout failed) and how long the gripper held it, besides
+the contact onset from the tactile stream.
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ from ..utils.raypool import pack, ray_pool, unpack
 from ..utils.workers import worker_pool
 
 SUCCESS_HOLD_S = 1.0
-LIFTED_M = 0.02     # a failure that raised the grasp object this far had it in the gripper
+HELD_S = 0.5        # a failure that held the grasp object this long had it in the gripper
 
 
 @dataclass
@@ -104,12 +104,12 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
         loop.limit = min(loop.limit, max_steps)
     recorder = EpisodeRecorder(world, record, policy.meta["render"]["image_format"]) if record else None
     resting = {s.name: s.resting() for s in world.sensors}
-    tactile, closed, heights = [], None, []
+    tactile, closed, grip = [], None, _Held()
     try:
         while not loop.finished:
             obs, action = loop.step()
             tactile.append(obs.samples["tactile"][1][-1])
-            heights.append(_height(world, task))
+            grip(world.in_gripper(task.grasp_object))
             if closed is None and action[6] < GRIPPER_MAX / 2:
                 closed = closing_offset(world, task, loop.t - 1)
             if recorder is not None:
@@ -136,7 +136,7 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
     row = {"seed": seed, "success": bool(result.success), "steps": result.steps, "timed_out": result.timed_out,
            "success_step": result.success_step,
            "time_to_success_s": round(result.success_step / hz, 3) if result.success else None,
-           "contact_onset": onset, "closed": closed, "lifted_m": round(max(heights) - heights[0], 4),
+           "contact_onset": onset, "closed": closed, "held_s": round(grip.longest / hz, 3),
            "predictions": len(inference_ms),
            "inference_ms_median": round(float(np.median(inference_ms)), 2),
            "inference_ms_p95": round(float(np.percentile(inference_ms, 95)), 2),
@@ -148,16 +148,22 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
                                                        f"{task.grasp_object}, {100 * closed['dz_m']:.1f} cm above it")
         row["failure"] = f"step limit {result.steps} reached{lost}, " + \
                          ("no contact" if onset is None else f"contact at step {onset}") + f", {where}" + \
-                         f", raised it {100 * row['lifted_m']:.1f} cm at most"
+                         f", held it {row['held_s']:.1f} s at most"
     record_json = recorder.finish(task, result, "policy") if recorder is not None else None
     return row, record_json
 
 
-def _height(world, task) -> float:
-    """The grasp object's height (its frame's origin, m): `lifted_m` is its highest rise above where it
-    lay at the first control step, which tells a failure that never lifted the object from one that
-    lifted it and then lost it or missed the goal."""
-    return float(world.body_pose(world.objects[task.grasp_object])[0][2])
+class _Held:
+    """The longest run of control steps the gripper held the grasp object (`World.in_gripper`): it
+    tells a failure that never had the object from one that had it and then lost it or missed the
+    goal."""
+
+    def __init__(self):
+        self.run = self.longest = 0
+
+    def __call__(self, holding: bool) -> None:
+        self.run = self.run + 1 if holding else 0
+        self.longest = max(self.longest, self.run)
 
 
 def closing_offset(world, task, step: int) -> dict:

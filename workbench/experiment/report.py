@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from .config import CONDITIONS
 from .paper import PAPER_SUCCESS_AVG
-from .evaluate import LIFTED_M
+from .evaluate import HELD_S
 
 NAMES = {"propra": "PROPRA", "image": "Image", "image-pair": "Image + pair", "untrained": "No pretr.", "raw": "Raw"}
 
@@ -144,16 +144,17 @@ def _failure_lines(r: dict) -> list[str]:
     num = lambda v: "–" if v is None else f"{v:g}"   # noqa: E731
     lines = ["## How the failures ended (pooled over seeds)", "",
              "| condition | failures | no contact | never closed | closed: median distance from the object [cm] "
-             "| closed: median height above it [cm] | lifted it, then failed |", "|---|---:|---:|---:|---:|---:|---:|"]
+             "| closed: median height above it [cm] | held it, then failed |", "|---|---:|---:|---:|---:|---:|---:|"]
     for c in r["conditions"]:
         f = s[c].get("failures")
         if f:
             lines.append(f"| {s[c]['label']} | {f['failures']} | {f['without_contact']} | {num(f['never_closed'])} | "
                          f"{num(f['closed_xy_cm_median'])} | {num(f['closed_dz_cm_median'])} | "
-                         f"{num(f.get('lifted'))} |")
+                         f"{num(f.get('held'))} |")
     return lines + ["", "Where the gripper was first commanded below half its stroke, against the grasp object's "
-                    "frame (the simulator's pose, which no policy but the oracle sees); *lifted* where the object "
-                    f"rose {100 * LIFTED_M:g} cm or more above where it lay; – where an eval.json predates the figure.", ""]
+                    "frame (the simulator's pose, which no policy but the oracle sees); *held* where the gripper had the "
+                    f"object, touching both fingers and nothing else, for {HELD_S:g} s or more; – where an eval.json "
+                    "predates the figure.", ""]
 
 
 def _no_probes(conditions: list[str], why_failed: str) -> str:

@@ -10,7 +10,7 @@ from pathlib import Path
 from ..learn.probes import ANALYZE_FIELDS
 from ..utils.fsio import atomic_write_json, atomic_write_text, read_json
 from .config import RunConfig
-from .evaluate import EVAL_FIELDS, LIFTED_M
+from .evaluate import EVAL_FIELDS, HELD_S
 from .paper import PAPER_SUCCESS, PAPER_SUCCESS_AVG, PAPER_TASKS, PAPER_TTC, paper_task
 from .plots import plot_results
 from .report import results_markdown
@@ -37,17 +37,17 @@ def _stat(values: list[float], digits: int) -> dict:
 def failure_summary(trials: list[dict]) -> dict:
     """How a condition's failed rollouts ended, pooled over seeds: how many never touched the
     object (no tactile contact) and never closed the gripper, and where the others first closed
-    (median distance from the grasp object and height above it, cm), and how many lifted the object
-    by LIFTED_M or more before failing. A figure is None where an eval.json predates it."""
+    (median distance from the grasp object and height above it, cm), and how many held the object
+    in the gripper for HELD_S or more before failing. A figure is None where an eval.json predates it."""
     failed = [t for t in trials if not t["success"]]
     known = all("closed" in t for t in failed)
     closed = [t["closed"] for t in failed if t.get("closed")]
     def cm(key: str) -> float | None:
         return round(100 * statistics.median(c[key] for c in closed), 1) if known and closed else None
-    lifted = sum(t["lifted_m"] >= LIFTED_M for t in failed) if all("lifted_m" in t for t in failed) else None
+    held = sum(t["held_s"] >= HELD_S for t in failed) if all("held_s" in t for t in failed) else None
     return {"failures": len(failed), "without_contact": sum(t.get("contact_onset") is None for t in failed),
             "never_closed": len(failed) - len(closed) if known else None,
-            "closed_xy_cm_median": cm("xy_m"), "closed_dz_cm_median": cm("dz_m"), "lifted": lifted}
+            "closed_xy_cm_median": cm("xy_m"), "closed_dz_cm_median": cm("dz_m"), "held": held}
 
 
 def _rel(path: Path, out: Path) -> str:

@@ -442,6 +442,15 @@ class World:
             out[side] = sorted({names.get(c[2], "object") for c in contacts if c[2] != self.robot.id and c[3] in links})
         return out
 
+    def in_gripper(self, name: str) -> bool:
+        """The task object `name` touches both fingers and nothing but the robot: held, resting on
+        nothing (read from the simulator for reports, never a policy input)."""
+        contacts = pb.getContactPoints(bodyA=self.objects[name], physicsClientId=self.client)
+        if not contacts or any(c[2] != self.robot.id for c in contacts):
+            return False
+        links = {c[4] for c in contacts}
+        return all(links & self.robot.links_of(f"{side}_") for side in ("left", "right"))
+
     def close(self) -> None:
         if self._mirror is not None:
             self._mirror.close()
