@@ -69,6 +69,9 @@ def test_two_gloo_processes_pretrain_and_train_what_one_process_does(tiny_datase
     for run in ("pre", "policy"):
         assert json.loads((two / run / "run.json").read_text())["distributed"] == {"world_size": 2, "backend": "gloo"}
         assert json.loads((two / run / "config.json").read_text())["distributed"]["world_size"] == 2
+        machine = json.loads((one / run / "run.json").read_text())["machine"]     # what the weights depend on
+        assert machine["threads"] == 1 and machine["torch"] == torch.__version__
+        assert machine["device"] and machine["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     assert sorted(p.name for p in (two / "policy").iterdir()) == sorted(p.name for p in (one / "policy").iterdir())
 
     # --resume with another world size: a note, and the run continues

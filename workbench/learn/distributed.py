@@ -187,3 +187,22 @@ def gather(x: torch.Tensor, ranks: Ranks) -> torch.Tensor:
     # torch.distributed.nn's all_gather is deprecated in favour of this one
     from torch.distributed._functional_collectives import all_gather_single
     return all_gather_single(x, 0, dist.group.WORLD)
+
+
+def machine(dev: torch.device) -> dict:
+    """What trained weights depend on besides the data, the config and the seed: the kernels torch
+    picks for this processor, and its thread count, round differently (README § Determinism), so
+    a figure is reproduced on the same kind of processor with the same threads. run.json keeps it."""
+    return {"device": torch.cuda.get_device_name(dev) if dev.type == "cuda" else _cpu_model(),
+            "cpu_capability": torch.backends.cpu.get_cpu_capability(), "threads": torch.get_num_threads(),
+            "torch": torch.__version__}
+
+
+def _cpu_model() -> str:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            names = [line.split(":", 1)[1].strip() for line in f if line.startswith("model name")]
+    except OSError:
+        names = []
+    import platform
+    return names[0] if names else (platform.processor() or platform.machine() or "unknown")

@@ -29,7 +29,7 @@ from ..utils.errors import WorkbenchError
 from ..utils.fsio import atomic_save_safetensors, atomic_savefig, atomic_write_json, read_json, read_safetensors
 from ..utils.runs import RunFolder, require_run
 from .contrastive import BatchSampler, Objective, propra_weights
-from .distributed import Ranks, autocast_for, gather, hold_interrupts, launched, peers_watched, wrap
+from .distributed import Ranks, autocast_for, gather, hold_interrupts, launched, machine, peers_watched, wrap
 from .encoders import AnchorEncoder, ImageEncoder, SensorEncoder, SensorEncoderConfig, read_resnet18_weights
 from .samples import ANCHORS, MODALITIES, Normalizer, Samples, build_samples, sensor_histories, split_episodes
 
@@ -186,7 +186,7 @@ def pretrain(data: Path, method: str, out: Path, preset: str = "quick", seed: in
     dev = ranks.device(device)
     autocast = autocast_for(dev)
     run = RunFolder(out, "pretrain", overwrite=overwrite,       # refused now, before any work
-                    info={"distributed": ranks.describe()})
+                    info={"distributed": ranks.describe(), "machine": machine(dev)})
     ds = load_dataset(data, images=uses_images, image_size=cfg.image_size if uses_images else None,
                       expect_channels=CHANNELS)
     if uses_images:

@@ -45,7 +45,7 @@ from ..utils.fsio import (atomic_save_safetensors, atomic_savefig, atomic_write,
                           read_json, read_safetensors)
 from ..utils.memory import peak_rss_mib
 from ..utils.runs import RunFolder, require_run
-from .distributed import Ranks, autocast_for, hold_interrupts, launched, peers_watched, wrap
+from .distributed import Ranks, autocast_for, hold_interrupts, launched, machine, peers_watched, wrap
 from .encoders import SensorEncoderConfig
 from .policy import (EMA, PRESETS, DiffusionPolicy, PolicyConfig, PolicyShapes, config_from_json, config_to_json,
                      random_shift)
@@ -234,6 +234,7 @@ def train(data: Path, out: Path, encoders: Path | None = None, obs: str = "visio
     if previous is not None and ranks.main:
         _note_world_size(previous, ranks)
     dev = ranks.device(device)
+    run.info["machine"] = machine(dev)
 
     sensors = sensor_input(encoders, cfg.sensor_preset, seed) if cfg.uses_sensors else None
     ds = load_dataset(data, images=True, image_size=cfg.image_size)
