@@ -4,8 +4,8 @@ the summary `workbench run` prints, both from results.json's content."""
 from __future__ import annotations
 
 from .config import CONDITIONS
-from .paper import PAPER_SUCCESS_AVG
 from .evaluate import HELD_S
+from .paper import PAPER_SUCCESS_AVG
 
 NAMES = {"propra": "PROPRA", "image": "Image", "image-pair": "Image + pair", "untrained": "No pretr.", "raw": "Raw"}
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import datetime
 import os
+import platform
 import signal
 import threading
 from dataclasses import dataclass
@@ -204,5 +205,4 @@ def _cpu_model() -> str:
             names = [line.split(":", 1)[1].strip() for line in f if line.startswith("model name")]
     except OSError:
         names = []
-    import platform
     return names[0] if names else (platform.processor() or platform.machine() or "unknown")
