@@ -16,6 +16,7 @@ the contact onset from the tactile stream.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import shutil
 import tempfile
 import time
@@ -104,12 +105,12 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
         loop.limit = min(loop.limit, max_steps)
     recorder = EpisodeRecorder(world, record, policy.meta["render"]["image_format"]) if record else None
     resting = {s.name: s.resting() for s in world.sensors}
-    tactile, closed, grip = [], None, _Held()
+    tactile, closed, held = [], None, []
     try:
         while not loop.finished:
             obs, action = loop.step()
             tactile.append(obs.samples["tactile"][1][-1])
-            grip(world.in_gripper(task.grasp_object))
+            held.append(world.in_gripper(task.grasp_object))
             if closed is None and action[6] < GRIPPER_MAX / 2:
                 closed = closing_offset(world, task, loop.t - 1)
             if recorder is not None:
@@ -136,7 +137,7 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
     row = {"seed": seed, "success": bool(result.success), "steps": result.steps, "timed_out": result.timed_out,
            "success_step": result.success_step,
            "time_to_success_s": round(result.success_step / hz, 3) if result.success else None,
-           "contact_onset": onset, "closed": closed, "held_s": round(grip.longest / hz, 3),
+           "contact_onset": onset, "closed": closed, "held_s": round(_longest_run(held) / hz, 3),
            "predictions": len(inference_ms),
            "inference_ms_median": round(float(np.median(inference_ms)), 2),
            "inference_ms_p95": round(float(np.percentile(inference_ms, 95)), 2),
@@ -153,17 +154,11 @@ def run_trial(world, task, policy, seed: int, action_steps: int | None = None, m
     return row, record_json
 
 
-class _Held:
-    """The longest run of control steps the gripper held the grasp object (`World.in_gripper`): it
-    tells a failure that never had the object from one that had it and then lost it or missed the
-    goal."""
-
-    def __init__(self):
-        self.run = self.longest = 0
-
-    def __call__(self, holding: bool) -> None:
-        self.run = self.run + 1 if holding else 0
-        self.longest = max(self.longest, self.run)
+def _longest_run(held: list[bool]) -> int:
+    """The most consecutive control steps the gripper held the grasp object (`World.in_gripper`):
+    it tells a failure that never had the object from one that had it and then lost it or missed
+    the goal."""
+    return max((sum(1 for _ in run) for holding, run in itertools.groupby(held) if holding), default=0)
 
 
 def closing_offset(world, task, step: int) -> dict:
