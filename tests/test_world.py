@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from workbench.sim.cameras import default_cameras
-from workbench.sim.world import GRIPPER_MAX, JointCommand, TwistCommand, World, WorldConfig
+from workbench.sim.world import FLOOR_Z, GRIPPER_MAX, JointCommand, TwistCommand, World, WorldConfig
 from workbench.utils.errors import WorkbenchError
 
 HOLD = TwistCommand(np.zeros(6), GRIPPER_MAX)
@@ -69,6 +69,17 @@ def test_action_is_commanded_joints_and_gripper(world):
 
 def _box_scene(world, rng):
     world.add_box((0.02, 0.02, 0.03), (0.5 + rng.uniform(-0.01, 0.01), 0.0, 0.03), mass=0.2)
+
+
+def test_what_leaves_the_table_lands_on_the_floor(world):
+    def scene(w, rng):                                    # a box beyond the table's edge
+        w.objects["box"] = w.add_box((0.02, 0.02, 0.02), (1.3, 0.0, 0.05), mass=0.05)
+
+    world.reset(0, scene)
+    for _ in range(60):                                    # 2 s: the fall takes 0.45 s
+        world.step(HOLD)
+    (x, _, z), _ = world.body_pose(world.objects["box"])
+    assert x > 1.1 and z == pytest.approx(FLOOR_Z + 0.02, abs=0.002)
 
 
 def test_same_seed_same_episode_bit_for_bit():

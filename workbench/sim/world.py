@@ -41,6 +41,10 @@ from . import textures
 HOME_JOINTS = (2.87172, -1.59276, 1.65092, -1.62896, -1.57079, 1.30093)
 GRIPPER_MAX = 0.14   # m, fully open (2F-140 stroke)
 TABLE_TOP = 0.0      # m, z of the table surface
+# m, z of the floor: a lab bench's top stands 0.72-0.90 m above it (EN 527 desks 0.74 m); 0.75 m here.
+# Only what leaves the table reaches it (a rolled-off pen fell for ever before, to z = -76 m).
+FLOOR_Z = TABLE_TOP - 0.75
+FLOOR_COLOR = (0.35, 0.35, 0.38, 1.0)   # grey linoleum
 ROBOT_KEEPOUT = 0.20  # m, radius of the disc around the robot base where nothing starts
 DISTRACTOR = "distractor"   # the name the cell's distractors go by (finger contacts, the view from above)
 
@@ -165,6 +169,9 @@ class World:
         self.target = tool_pose(self.q_cmd, self.robot.tool_from_flange)
         if scene is not None:
             scene(self, scene_rng)
+        # Added after the scene so that the task objects keep their body ids; out of every camera's view.
+        self.floor = self.add_box((1.5, 1.5, 0.025), (0.3, 0.0, FLOOR_Z - 0.025), mass=0.0, color=FLOOR_COLOR,
+                                  friction=0.6)
         self._apply_targets()
         for _ in range(int(round(c.settle_s * c.physics_hz))):
             pb.stepSimulation(physicsClientId=cl)
@@ -432,8 +439,8 @@ class World:
         return out
 
     def finger_contacts(self) -> dict[str, list[str]]:
-        """What each finger ("left", "right") touches now: task objects by name, "table" or "distractor"."""
-        names = ({body: name for name, body in self.objects.items()} | {self.table: "table"}
+        """What each finger ("left", "right") touches now: task objects by name, "table", "floor" or "distractor"."""
+        names = ({body: name for name, body in self.objects.items()} | {self.table: "table", self.floor: "floor"}
                  | {body: DISTRACTOR for body in self.distractors})
         contacts = pb.getContactPoints(bodyA=self.robot.id, physicsClientId=self.client)
         out = {}
