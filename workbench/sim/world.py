@@ -169,7 +169,7 @@ class World:
         self.target = tool_pose(self.q_cmd, self.robot.tool_from_flange)
         if scene is not None:
             scene(self, scene_rng)
-        # Added after the scene so that the task objects keep their body ids; below every camera's view.
+        # After the scene, so the task objects keep their body ids. No expert episode's camera sees it (checked).
         self.floor = self.add_box((1.5, 1.5, 0.025), (0.3, 0.0, FLOOR_Z - 0.025), mass=0.0, color=FLOOR_COLOR,
                                   friction=0.6)
         self._apply_targets()
