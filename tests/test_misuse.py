@@ -64,8 +64,8 @@ def test_the_image_codec_comes_from_the_bags_not_from_a_damaged_index(tmp_path):
     assert tr._image_format(load_dataset(png, images=False, announce=False)) == "png"
 
 
-def test_a_holdout_of_another_task_is_refused_and_one_of_demonstrations_is_noted(trained_run, tiny_dataset, tmp_path,
-                                                                             capsys):
+def test_a_holdout_of_another_task_is_refused_and_unlike_recordings_are_noted(trained_run, tiny_dataset, tmp_path,
+                                                                              capsys):
     from workbench.record.collect import CollectConfig, collect_scripted
 
     sponge = tmp_path / "sponge"
@@ -81,6 +81,13 @@ def test_a_holdout_of_another_task_is_refused_and_one_of_demonstrations_is_noted
     note = f"--holdout {tiny_dataset} holds recordings by scripted, not (only) policy executions"
     assert rc == 0 and f"workbench analyze: note: {note}" in captured.err.splitlines()
     assert note in json.loads(out.read_text())["notes"] and "Holdout (recordings by scripted)" in captured.out
+
+    for size, cameras, noted in ((24, True, True), (16, False, False)):   # no cameras: nothing to tell apart
+        other = tmp_path / f"cup{size}{cameras}"
+        collect_scripted(CollectConfig(task="pick_cup", out=other, episodes=2, image_size=size, cameras=cameras))
+        assert main([str(a) for a in argv + ["--holdout", other]]) == 0
+        notes = json.loads(out.read_text())["notes"]
+        assert any(f"--holdout {other} and --data differ in image size" in n for n in notes) == noted, notes
 
 
 def test_datasets_and_runs_do_not_share_a_folder(run_copy, dataset, capsys):

@@ -186,7 +186,8 @@ def _holdout(enc: Encoders, demo_app: Approach, demo_emb: np.ndarray, holdout: P
     kind = "policy executions" if devices == ["policy"] else f"recordings by {', '.join(devices)}"
     if devices != ["policy"]:
         notes.append(f"--holdout {holdout} holds {kind}, not (only) policy executions")
-    sizes = sorted({str(ep.image_sizes) for ep in hds.episodes} | {str(ep.image_sizes) for ep in demos.episodes})
+    # recordings without cameras (`workbench run`'s probe data) differ in nothing worth a note
+    sizes = sorted({str(ep.image_sizes) for ep in [*hds.episodes, *demos.episodes] if ep.image_sizes})
     if len(sizes) > 1:
         notes.append(f"--holdout {holdout} and --data differ in image size ({' vs '.join(sizes)}); the probe reads "
                      "the fingertip streams only")
