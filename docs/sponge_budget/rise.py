@@ -2,33 +2,45 @@
 
     python docs/sponge_budget/rise.py RECORDED_DATASET EVAL_JSON [RECORDED_DATASET EVAL_JSON ...]
 
-RECORDED_DATASET is an `eval --record` folder, EVAL_JSON the eval.json of the same rollouts. A
-failure counts as held where its `held_s` is at least results.py's 0.5 s; its rise is the grasp
-object's highest point over the episode minus its start, from the recorded true poses. The grasp
-object is the pose that starts where the episode's record puts "object".
+RECORDED_DATASET is an `eval --record` folder (or a run's `rollouts/<policy>`), EVAL_JSON the
+eval.json of the same rollouts. A failure counts as held where its `held_s` is at least results.py's
+0.5 s; its rise is the grasp object's highest point over the episode minus its start, from the
+recorded true poses. The grasp object is the recorded task's `Task.grasp_object`; each failure's
+line also gives how far every other object had moved from its start at that highest point (on
+OpenLid, the container, whose tolerance the task checks).
 """
 
 import json
 import sys
+from functools import cache
 
 import numpy as np
 
 from workbench.data.dataset import load_dataset
 from workbench.experiment.evaluate import HELD_S
+from workbench.tasks import load_task
 
 if not sys.argv[1:] or len(sys.argv[1:]) % 2:
     sys.exit("usage: rise.py RECORDED_DATASET EVAL_JSON [RECORDED_DATASET EVAL_JSON ...]")
-rises = []
+grasp_object = cache(lambda task: load_task(task).grasp_object)
+held = []                               # (rise [cm], how far the other objects had moved then)
 for rec, evf in zip(sys.argv[1::2], sys.argv[2::2]):
     trials = {t["seed"]: t for t in json.loads(open(evf).read())["per_trial"]}
     for ep in load_dataset(rec, images=False, announce=False).episodes:
         t = trials[ep.record["seed"]]
         if t["success"] or t["held_s"] < HELD_S:
             continue
-        poses = np.asarray(ep.objects)
-        start = np.asarray(ep.record["objects"]["object"]["position"])
-        z = poses[:, np.argmin(np.linalg.norm(poses[0, :, :3] - start, axis=1)), 2]
-        rises.append(100 * (z.max() - z[0]))
-r = np.sort(rises)
+        poses = np.asarray(ep.objects)[:, :, :3]
+        index = {name: int(np.argmin(np.linalg.norm(poses[0] - o["position"], axis=1)))
+                 for name, o in ep.record["objects"].items()}
+        z = poses[:, index.pop(grasp_object(ep.record["task"])), 2]
+        top = int(np.argmax(z))
+        moved = ", ".join(f"{name} {100 * np.linalg.norm(poses[top, i] - poses[0, i]):.1f}"
+                          for name, i in index.items())
+        held.append((100 * (z[top] - z[0]), moved or "no other object"))
+held.sort()
+r = np.array([rise for rise, _ in held])
 print(f"{len(r)} held failures; rise [cm]: median {np.median(r):.1f}, below 3 cm {int((r < 3).sum())}, "
       f"below 10 cm {int((r < 10).sum())}; each: {' '.join(f'{x:.1f}' for x in r)}")
+for rise, moved in held:
+    print(f"  rise {rise:.1f}; moved [cm]: {moved}")
