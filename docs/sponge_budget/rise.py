@@ -19,26 +19,37 @@ import numpy as np
 from workbench.data.dataset import load_dataset
 from workbench.experiment.evaluate import HELD_S
 from workbench.tasks import load_task
+from workbench.utils.cliargs import exit_code
+from workbench.utils.errors import WorkbenchError
+
+
+def held_failures(pairs) -> list[tuple[float, str]]:
+    """(rise [cm], how far the other objects had moved then) of every held failure, lowest first."""
+    grasp_object = cache(lambda task: load_task(task).grasp_object)
+    held = []
+    for rec, evf in pairs:
+        trials = {t["seed"]: t for t in json.loads(open(evf).read())["per_trial"]}
+        for ep in load_dataset(rec, images=False, announce=False).episodes:
+            t = trials[ep.record["seed"]]
+            if t["success"] or t["held_s"] < HELD_S:
+                continue
+            poses = np.asarray(ep.objects)[:, :, :3]
+            index = {name: int(np.argmin(np.linalg.norm(poses[0] - o["position"], axis=1)))
+                     for name, o in ep.record["objects"].items()}
+            z = poses[:, index.pop(grasp_object(ep.record["task"])), 2]
+            top = int(np.argmax(z))
+            moved = ", ".join(f"{name} {100 * np.linalg.norm(poses[top, i] - poses[0, i]):.1f}"
+                              for name, i in index.items())
+            held.append((100 * (z[top] - z[0]), moved or "no other object"))
+    return sorted(held)
+
 
 if not sys.argv[1:] or len(sys.argv[1:]) % 2:
     sys.exit("usage: rise.py RECORDED_DATASET EVAL_JSON [RECORDED_DATASET EVAL_JSON ...]")
-grasp_object = cache(lambda task: load_task(task).grasp_object)
-held = []                               # (rise [cm], how far the other objects had moved then)
-for rec, evf in zip(sys.argv[1::2], sys.argv[2::2]):
-    trials = {t["seed"]: t for t in json.loads(open(evf).read())["per_trial"]}
-    for ep in load_dataset(rec, images=False, announce=False).episodes:
-        t = trials[ep.record["seed"]]
-        if t["success"] or t["held_s"] < HELD_S:
-            continue
-        poses = np.asarray(ep.objects)[:, :, :3]
-        index = {name: int(np.argmin(np.linalg.norm(poses[0] - o["position"], axis=1)))
-                 for name, o in ep.record["objects"].items()}
-        z = poses[:, index.pop(grasp_object(ep.record["task"])), 2]
-        top = int(np.argmax(z))
-        moved = ", ".join(f"{name} {100 * np.linalg.norm(poses[top, i] - poses[0, i]):.1f}"
-                          for name, i in index.items())
-        held.append((100 * (z[top] - z[0]), moved or "no other object"))
-held.sort()
+try:                                    # a missing path or Ctrl-C: the verbs' one stderr line and exit code
+    held = held_failures(zip(sys.argv[1::2], sys.argv[2::2]))
+except (WorkbenchError, OSError, KeyboardInterrupt) as e:
+    sys.exit(exit_code("rise.py", e))
 r = np.array([rise for rise, _ in held])
 print(f"{len(r)} held failures; rise [cm]: median {np.median(r):.1f}, below 3 cm {int((r < 3).sum())}, "
       f"below 10 cm {int((r < 10).sum())}; each: {' '.join(f'{x:.1f}' for x in r)}")
