@@ -10,23 +10,26 @@ commas are pooled as tasks: list them in the same order in every argument, so th
 source pairs with the n-th.
 """
 
-import json
 import sys
 from pathlib import Path
 
 from workbench.experiment.statistics import paired_comparison, wilson_interval
+from workbench.utils.cliargs import exit_code
+from workbench.utils.errors import WorkbenchError
+from workbench.utils.fsio import read_json
+
+RESULTS = {"eval_seeds": [int], "policies": [{"condition": str, "seed": int, "outcomes": [bool]}]}
+EVAL = {"per_trial": [{"seed": int, "success": bool}]}
 
 
 def results_outcomes(results: Path, condition: str) -> dict[tuple[int, int], bool]:
-    if not results.is_file():
-        sys.exit(f"{results}: no such results.json")
-    doc = json.loads(results.read_text())
+    doc = read_json(results, RESULTS)
     first = doc["eval_seeds"][0]
     out = {(p["seed"], first + i): bool(ok)
            for p in doc["policies"] if p["condition"] == condition
            for i, ok in enumerate(p["outcomes"])}
     if not out:
-        sys.exit(f"{results}: no policy of condition {condition!r}")
+        raise WorkbenchError(f"{results}: no policy of condition {condition!r}")
     return out
 
 
@@ -41,24 +44,31 @@ def source_outcomes(run: str, condition: str) -> dict[tuple[int, int], bool]:
         return results_outcomes(Path(run), condition)
     files = sorted(Path(run, "validation").glob(f"{condition}_s*/eval.json"))
     if not files:
-        sys.exit(f"{run}: no {run}/validation/{condition}_s*/eval.json")
+        raise WorkbenchError(f"{run}: no {run}/validation/{condition}_s*/eval.json")
     out = {}
     for f in files:
         seed = int(f.parent.name.rsplit("_s", 1)[1])
-        out.update({(seed, t["seed"]): bool(t["success"]) for t in json.loads(f.read_text())["per_trial"]})
+        out.update({(seed, t["seed"]): bool(t["success"]) for t in read_json(f, EVAL)["per_trial"]})
     return out
+
+
+def report(specs: list[str]) -> None:
+    runs = {spec: outcomes(spec) for spec in specs}
+    for spec, o in runs.items():
+        k, n = sum(o.values()), len(o)
+        lo, hi = wilson_interval(k, n)
+        print(f"{spec}: {k} / {n} = {100 * k / n:.1f} % [{100 * lo:.0f}, {100 * hi:.0f}]")
+    first, *rest = runs
+    for spec in rest:
+        keys = sorted(set(runs[first]) & set(runs[spec]))
+        c = paired_comparison([runs[spec][k] for k in keys], [runs[first][k] for k in keys])
+        print(f"{spec} - {first}: {c['diff_pct']:+.1f} [{c['ci95_pct'][0]:+.1f}, {c['ci95_pct'][1]:+.1f}] "
+              f"on {c['pairs']} pairs ({c['only_a']} / {c['only_b']} discordant), McNemar p {c['p_value']}")
 
 
 if not sys.argv[1:] or any(":" not in spec for spec in sys.argv[1:]):
     sys.exit("usage: compare.py SOURCE_A:CONDITION SOURCE_B:CONDITION [...] (a run folder or a results.json)")
-runs = {spec: outcomes(spec) for spec in sys.argv[1:]}
-for spec, o in runs.items():
-    k, n = sum(o.values()), len(o)
-    lo, hi = wilson_interval(k, n)
-    print(f"{spec}: {k} / {n} = {100 * k / n:.1f} % [{100 * lo:.0f}, {100 * hi:.0f}]")
-first, *rest = runs
-for spec in rest:
-    keys = sorted(set(runs[first]) & set(runs[spec]))
-    c = paired_comparison([runs[spec][k] for k in keys], [runs[first][k] for k in keys])
-    print(f"{spec} - {first}: {c['diff_pct']:+.1f} [{c['ci95_pct'][0]:+.1f}, {c['ci95_pct'][1]:+.1f}] "
-          f"on {c['pairs']} pairs ({c['only_a']} / {c['only_b']} discordant), McNemar p {c['p_value']}")
+try:                                    # a missing or damaged file, or Ctrl-C: the verbs' one stderr line and exit code
+    report(sys.argv[1:])
+except (WorkbenchError, OSError, KeyboardInterrupt) as e:
+    sys.exit(exit_code("compare.py", e))

@@ -10,7 +10,6 @@ line also gives how far every other object had moved from its start at that high
 OpenLid, the container, whose tolerance the task checks).
 """
 
-import json
 import sys
 from functools import cache
 
@@ -21,6 +20,9 @@ from workbench.experiment.evaluate import HELD_S
 from workbench.tasks import load_task
 from workbench.utils.cliargs import exit_code
 from workbench.utils.errors import WorkbenchError
+from workbench.utils.fsio import NUMBER, read_json
+
+EVAL = {"per_trial": [{"seed": int, "success": bool, "held_s": NUMBER}]}
 
 
 def held_failures(pairs) -> list[tuple[float, str]]:
@@ -28,8 +30,11 @@ def held_failures(pairs) -> list[tuple[float, str]]:
     grasp_object = cache(lambda task: load_task(task).grasp_object)
     held = []
     for rec, evf in pairs:
-        trials = {t["seed"]: t for t in json.loads(open(evf).read())["per_trial"]}
+        trials = {t["seed"]: t for t in read_json(evf, EVAL)["per_trial"]}
         for ep in load_dataset(rec, images=False, announce=False).episodes:
+            if ep.record["seed"] not in trials:
+                raise WorkbenchError(f"{evf}: no trial of seed {ep.record['seed']}, which {rec} holds "
+                                     "(expected the eval.json of the same rollouts)")
             t = trials[ep.record["seed"]]
             if t["success"] or t["held_s"] < HELD_S:
                 continue
