@@ -10,6 +10,7 @@ placement.
 import sys
 from pathlib import Path
 
+from workbench.experiment.evaluate import EVAL_FIELDS
 from workbench.experiment.statistics import paired_comparison, wilson_interval
 from workbench.utils.cliargs import exit_code
 from workbench.utils.errors import WorkbenchError
@@ -18,7 +19,7 @@ from workbench.utils.fsio import read_json
 HERE = Path(__file__).parent
 FILES = ("pen", "cup", "lid", "sponge")
 CONDITIONS = ("vision", "none", "propra")
-EVAL = {"action_steps": int, "per_trial": [{"seed": int, "success": bool}]}
+EVAL = {**EVAL_FIELDS, "action_steps": int}
 
 
 def outcomes(file: str, condition: str, steps: int) -> dict[int, bool]:

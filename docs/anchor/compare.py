@@ -13,13 +13,13 @@ source pairs with the n-th.
 import sys
 from pathlib import Path
 
+from workbench.experiment.evaluate import EVAL_FIELDS
 from workbench.experiment.statistics import paired_comparison, wilson_interval
 from workbench.utils.cliargs import exit_code
 from workbench.utils.errors import WorkbenchError
 from workbench.utils.fsio import read_json
 
 RESULTS = {"eval_seeds": [int], "policies": [{"condition": str, "seed": int, "outcomes": [bool]}]}
-EVAL = {"per_trial": [{"seed": int, "success": bool}]}
 
 
 def results_outcomes(results: Path, condition: str) -> dict[tuple[int, int], bool]:
@@ -48,7 +48,7 @@ def source_outcomes(run: str, condition: str) -> dict[tuple[int, int], bool]:
     out = {}
     for f in files:
         seed = int(f.parent.name.rsplit("_s", 1)[1])
-        out.update({(seed, t["seed"]): bool(t["success"]) for t in read_json(f, EVAL)["per_trial"]})
+        out.update({(seed, t["seed"]): bool(t["success"]) for t in read_json(f, EVAL_FIELDS)["per_trial"]})
     return out
 
 

@@ -16,13 +16,13 @@ from functools import cache
 import numpy as np
 
 from workbench.data.dataset import load_dataset
-from workbench.experiment.evaluate import HELD_S
+from workbench.experiment.evaluate import EVAL_FIELDS, HELD_S
 from workbench.tasks import load_task
 from workbench.utils.cliargs import exit_code
 from workbench.utils.errors import WorkbenchError
 from workbench.utils.fsio import NUMBER, read_json
 
-EVAL = {"per_trial": [{"seed": int, "success": bool, "held_s": NUMBER}]}
+EVAL = {**EVAL_FIELDS, "per_trial": [{"seed": int, "success": bool, "held_s": NUMBER}]}   # and each trial's held_s
 
 
 def held_failures(pairs) -> list[tuple[float, str]]:
