@@ -10,8 +10,6 @@ placement.
 import sys
 from pathlib import Path
 
-from workbench.experiment.evaluate import EVAL_FIELDS
-from workbench.experiment.statistics import paired_comparison, wilson_interval
 from workbench.utils.cliargs import exit_code
 from workbench.utils.errors import WorkbenchError
 from workbench.utils.fsio import read_json
@@ -19,12 +17,11 @@ from workbench.utils.fsio import read_json
 HERE = Path(__file__).parent
 FILES = ("pen", "cup", "lid", "sponge")
 CONDITIONS = ("vision", "none", "propra")
-EVAL = {**EVAL_FIELDS, "action_steps": int}
 
 
 def outcomes(file: str, condition: str, steps: int) -> dict[int, bool]:
     path = HERE / file / f"{condition}_s0.as{steps}.eval.json"
-    doc = read_json(path, EVAL)
+    doc = read_json(path, {**EVAL_FIELDS, "action_steps": int})
     if doc["action_steps"] != steps:
         raise WorkbenchError(f"{path}: action_steps is {doc['action_steps']}, expected {steps}")
     return {t["seed"]: t["success"] for t in doc["per_trial"]}
@@ -71,6 +68,9 @@ def report(steps: int) -> None:
 if len(sys.argv) != 2 or sys.argv[1] not in ("4", "16"):
     sys.exit("usage: read.py STEPS (4 or 16)")
 try:                                    # a missing or damaged file, or Ctrl-C: the verbs' one stderr line and exit code
+    # imported inside the handler (they take a second: pybullet), as the verbs import theirs
+    from workbench.experiment.evaluate import EVAL_FIELDS
+    from workbench.experiment.statistics import paired_comparison, wilson_interval
     report(int(sys.argv[1]))
 except (WorkbenchError, OSError, KeyboardInterrupt) as e:
     sys.exit(exit_code("read.py", e))

@@ -13,8 +13,6 @@ source pairs with the n-th.
 import sys
 from pathlib import Path
 
-from workbench.experiment.evaluate import EVAL_FIELDS
-from workbench.experiment.statistics import paired_comparison, wilson_interval
 from workbench.utils.cliargs import exit_code
 from workbench.utils.errors import WorkbenchError
 from workbench.utils.fsio import read_json
@@ -69,6 +67,9 @@ def report(specs: list[str]) -> None:
 if not sys.argv[1:] or any(":" not in spec for spec in sys.argv[1:]):
     sys.exit("usage: compare.py SOURCE_A:CONDITION SOURCE_B:CONDITION [...] (a run folder or a results.json)")
 try:                                    # a missing or damaged file, or Ctrl-C: the verbs' one stderr line and exit code
+    # imported inside the handler (they take a second: pybullet), as the verbs import theirs
+    from workbench.experiment.evaluate import EVAL_FIELDS
+    from workbench.experiment.statistics import paired_comparison, wilson_interval
     report(sys.argv[1:])
 except (WorkbenchError, OSError, KeyboardInterrupt) as e:
     sys.exit(exit_code("compare.py", e))
